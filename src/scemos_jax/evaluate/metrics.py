@@ -1,0 +1,143 @@
+"""Evaluation metrics from first principles (definitions and units: docs/metrics.md).
+
+Every function takes plain numpy arrays in the project's conventions (metres, y up, 22 joints,
+feet 7/10 left and 8/11 right) and returns Python floats. No hidden scale factors: the only
+constant is PFC's ×10⁴, which is part of EDGE's published definition.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence, Union
+
+import numpy as np
+import scipy.linalg
+
+from scemos_jax.motion.resample import resample
+from scemos_jax.skeleton import LEFT_FOOT, PELVIS, RIGHT_FOOT
+
+EDGE_FPS = 30.0
+FOOT_CONTACT_HEIGHT = {7: 0.10, 8: 0.10, 10: 0.05, 11: 0.05}  # m above the ground: ankles, toes
+
+Motions = Union[np.ndarray, Sequence[np.ndarray]]
+
+
+def _as_list(joints: Motions) -> list[np.ndarray]:
+    if isinstance(joints, np.ndarray) and joints.ndim == 3:
+        return [joints]
+    return [np.asarray(j, dtype=np.float64) for j in joints]
+
+
+# --- distribution metrics on evaluator embeddings ---------------------------------------------
+
+def gaussian_stats(embeddings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (D,) and covariance (D, D) of (N, D) embeddings, in float64."""
+    x = np.asarray(embeddings, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] < 2:
+        raise ValueError(f"need (N >= 2, D) embeddings, got shape {x.shape}")
+    return x.mean(axis=0), np.cov(x, rowvar=False)
+
+
+def frechet_distance(mu1, sigma1, mu2, sigma2) -> float:
+    """‖μ₁−μ₂‖² + Tr(Σ₁ + Σ₂ − 2(Σ₁Σ₂)^½), the Fréchet distance between two Gaussians."""
+    diff = mu1 - mu2
+    covmean, _ = scipy.linalg.sqrtm(sigma1 @ sigma2, disp=False)
+    if not np.isfinite(covmean).all():  # near-singular product: regularise as is customary
+        eps = np.eye(sigma1.shape[0]) * 1e-6
+        covmean = scipy.linalg.sqrtm((sigma1 + eps) @ (sigma2 + eps))
+    covmean = np.real(covmean)
+    value = diff @ diff + np.trace(sigma1) + np.trace(sigma2) - 2.0 * np.trace(covmean)
+    return float(max(value, 0.0))
+
+
+def fid(embeddings_a: np.ndarray, embeddings_b: np.ndarray) -> float:
+    """Fréchet distance between Gaussian fits of two sets of evaluator embeddings (unitless)."""
+    return frechet_distance(*gaussian_stats(embeddings_a), *gaussian_stats(embeddings_b))
+
+
+def diversity(embeddings: np.ndarray, num_pairs: int = 300, seed: int = 0) -> float:
+    """Mean Euclidean distance between `num_pairs` random pairs of distinct embeddings (seeded)."""
+    x = np.asarray(embeddings, dtype=np.float64)
+    n = x.shape[0]
+    if n < 2:
+        raise ValueError("diversity needs at least 2 embeddings")
+    rng = np.random.default_rng(seed)
+    first = rng.integers(0, n, size=num_pairs)
+    second = (first + rng.integers(1, n, size=num_pairs)) % n  # never pairs a sample with itself
+    return float(np.linalg.norm(x[first] - x[second], axis=-1).mean())
+
+
+# --- physical plausibility ----------------------------------------------------------------------
+
+def _pfc_one(joints: np.ndarray) -> float:
+    root = joints[:, PELVIS]
+    velocity = root[1:] - root[:-1]
+    accel = velocity[1:] - velocity[:-1]                   # (T-2, 3), per frame²
+    accel[:, 1] = np.maximum(accel[:, 1], 0.0)             # EDGE: only upward acceleration counts
+    accel = np.linalg.norm(accel, axis=-1)
+    peak = accel.max(initial=0.0)
+    if peak == 0.0:
+        return 0.0
+    accel = accel / peak
+    feet = joints[:, list(LEFT_FOOT + RIGHT_FOOT)][:, :, [0, 2]]
+    speed = np.linalg.norm(feet[2:] - feet[1:-1], axis=-1)  # (T-2, 4) horizontal, metres per frame
+    left = np.minimum(speed[:, 0], speed[:, 1])
+    right = np.minimum(speed[:, 2], speed[:, 3])
+    return float((left * right * accel).mean())
+
+
+def pfc(joints: Motions, fps: float) -> float:
+    """EDGE's physical foot contact score (×10⁴), on joints resampled to 30 fps.
+
+    joints: (N, T, 22, 3) or a list of (T, 22, 3) of different lengths, metres.
+    """
+    scores = []
+    for seq in _as_list(joints):
+        seq = np.asarray(seq, dtype=np.float64)
+        if fps != EDGE_FPS:
+            seq = resample(seq, fps, EDGE_FPS)
+        if len(seq) < 3:
+            raise ValueError(f"PFC needs at least 3 frames at 30 fps, got {len(seq)}")
+        scores.append(_pfc_one(seq))
+    return float(np.mean(scores) * 1e4)
+
+
+def foot_skate(joints: Motions, fps: float, ground: Optional[Sequence[np.ndarray]] = None) -> float:
+    """Mean horizontal speed (m/s) of foot joints while they touch the ground.
+
+    A foot joint touches the ground in a frame when its height above the ground under it is below
+    FOOT_CONTACT_HEIGHT (ankles 10 cm, toes 5 cm) in both frames of a step. `ground`: per sequence,
+    (T, 4) ground heights under joints 7, 10, 8, 11 (e.g. from the scene's height map); default 0.
+    Returns 0 when no foot touches the ground anywhere.
+    """
+    ids = list(LEFT_FOOT + RIGHT_FOOT)
+    limit = np.array([FOOT_CONTACT_HEIGHT[i] for i in ids])
+    speeds, counted = 0.0, 0
+    for k, seq in enumerate(_as_list(joints)):
+        feet = np.asarray(seq, dtype=np.float64)[:, ids]
+        floor = np.zeros(feet.shape[:2]) if ground is None else np.asarray(ground[k], dtype=np.float64)
+        touching = (feet[..., 1] - floor) < limit
+        both = touching[1:] & touching[:-1]
+        speed = np.linalg.norm(feet[1:, :, [0, 2]] - feet[:-1, :, [0, 2]], axis=-1) * fps
+        speeds += float(speed[both].sum())
+        counted += int(both.sum())
+    return speeds / counted if counted else 0.0
+
+
+# --- reconstruction -------------------------------------------------------------------------------
+
+def mpjpe_mm(pred: np.ndarray, target: np.ndarray) -> float:
+    """Mean per-joint position error in millimetres, world frame, no alignment. (..., 22, 3)."""
+    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
+    if pred.shape != target.shape:
+        raise ValueError(f"shapes differ: {pred.shape} vs {target.shape}")
+    return float(np.linalg.norm(pred - target, axis=-1).mean() * 1e3)
+
+
+def mpjve_mm(pred: np.ndarray, target: np.ndarray) -> float:
+    """Mean per-joint velocity error in millimetres per frame: ‖Δpred − Δtarget‖ over (..., T, 22, 3)."""
+    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
+    if pred.shape != target.shape:
+        raise ValueError(f"shapes differ: {pred.shape} vs {target.shape}")
+    dp = np.diff(pred, axis=-3)
+    dt = np.diff(target, axis=-3)
+    return float(np.linalg.norm(dp - dt, axis=-1).mean() * 1e3)
