@@ -10,6 +10,13 @@ import numpy as np
 # Actions that annotations name. Importers map their own vocabulary onto these.
 ACTIONS = ("walk", "turn", "sit", "stand_up", "lie", "get_up", "step_up", "step_down", "idle")
 
+# Split names a dataset may use (splits are by scene).
+SPLITS = ("train", "val", "test")
+
+# The on-disk format marker and the newest version this code reads and writes (docs/dataset_format.md).
+FORMAT_NAME = "scemos-dataset"
+FORMAT_VERSION = 1
+
 
 @dataclasses.dataclass(frozen=True)
 class Annotation:
@@ -20,6 +27,16 @@ class Annotation:
     text: str
     action: str
     target: Optional[int] = None  # instance id of the target object, or None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"start": int(self.start), "end": int(self.end), "text": str(self.text),
+                "action": str(self.action), "target": None if self.target is None else int(self.target)}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> "Annotation":
+        target = d.get("target")
+        return cls(start=int(d["start"]), end=int(d["end"]), text=str(d["text"]),
+                   action=str(d["action"]), target=None if target is None else int(target))
 
 
 @dataclasses.dataclass(frozen=True)

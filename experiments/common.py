@@ -1,0 +1,83 @@
+"""Keys every experiment shares: run length, logging, checkpoints, optimiser, data and scene.
+
+Each experiment file (`vqvae.py`, `planner.py`, ...) starts from `base_config()` and changes what
+differs; variants (`paper`, `released`, `synthetic`, `tiny`, ablations) are a few lines each.
+"""
+
+import ml_collections
+
+
+def base_config(task: str) -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.task = task  # which train/task_*.py adapter trains this config
+    c.variant = "paper"
+    c.seed = 0
+    c.total_steps = 700_000
+    c.batch_size = 128  # global, over all devices and hosts
+    c.log_every = 100
+    c.checkpoint_every = 5_000
+    c.keep_checkpoints = 3
+    c.plot_every_checkpoint = True
+
+    c.optimizer = ml_collections.ConfigDict()
+    c.optimizer.name = "adam"  # "adam" | "adamw"
+    c.optimizer.lr = 1e-5
+    c.optimizer.weight_decay = 0.0
+    c.optimizer.warmup_steps = 0
+    c.optimizer.decay = "constant"  # "constant" | "cosine"
+    c.optimizer.final_lr_fraction = 0.0  # cosine ends at lr * this
+    c.optimizer.clip_norm = 0.0  # 0 disables global-norm clipping
+    c.optimizer.b1 = 0.9
+    c.optimizer.b2 = 0.999
+
+    c.data = ml_collections.ConfigDict()
+    c.data.root = ""  # dataset folder (DESIGN §4); set with --config.data.root=DATA
+    c.data.split = "train"
+    c.data.fps = 10
+    c.data.window = 80  # model frames per training window
+    c.data.tokens_per_window = 20
+    c.data.frames_per_token = 4
+    c.data.bev_stride = 20  # tokens between BEV re-captures (a window)
+    c.data.bev_size = 224
+    c.data.num_workers = 0  # grain worker processes (0: in-process)
+    c.data.prefetch = 2
+    c.data.shuffle_seed = 0
+
+    c.scene = ml_collections.ConfigDict()
+    c.scene.repr = "heightmap"  # "none" | "heightmap" | "voxel"
+    c.scene.fusion = "concat"  # "concat" | "film" | "cross_attention"
+    c.scene.grid = 32  # height-map cells per side
+    c.scene.radius = 0.6  # metres around the root
+    c.scene.ceiling_cut = 2.0  # metres; geometry above is ignored
+    c.scene.voxel_height = 2.0  # A3: metres of the local occupancy column
+    c.scene.voxel_cells = 16  # A3: cells per side of the local occupancy grid
+
+    c.encoders = ml_collections.ConfigDict()
+    c.encoders.text = "minilm"  # "minilm" (offline default) | "t5"
+    c.encoders.text_dim = 384
+    c.encoders.text_checkpoint = ""
+    c.encoders.bev = "cnn"  # "cnn" (trained with the planner) | "dinov2"
+    c.encoders.bev_dim = 768
+    c.encoders.bev_checkpoint = ""
+    return c
+
+
+def check_variant(arg, variants) -> str:
+    name = arg or "paper"
+    if name not in variants:
+        raise ValueError(f"unknown variant {name!r}; choose one of {', '.join(variants)}")
+    return name
+
+
+def make_tiny(c: ml_collections.ConfigDict) -> None:
+    """Shrink the run so that it trains in seconds on a CPU (tests, smoke runs)."""
+    c.total_steps = 20
+    c.batch_size = 8
+    c.log_every = 1
+    c.checkpoint_every = 10
+    c.keep_checkpoints = 2
+    c.optimizer.name = "adamw"
+    c.optimizer.lr = 1e-3
+    c.optimizer.warmup_steps = 2
+    c.optimizer.decay = "cosine"
+    c.optimizer.clip_norm = 1.0

@@ -1,0 +1,81 @@
+"""Global motion planner (causal transformer over motion tokens). Variants: paper (default),
+released, synthetic, tiny.
+
+The planner trains on the tokens of a trained tokenizer: `--config.tokenizer_workdir=W_VQ`.
+"""
+
+import common
+
+VARIANTS = ("paper", "released", "synthetic", "tiny")
+
+
+def get_config(arg=None):
+    variant = common.check_variant(arg, VARIANTS)
+    c = common.base_config("planner")
+    c.variant = variant
+    c.tokenizer_workdir = ""  # the VQ-VAE workdir whose tokens this planner learns
+    c.batch_size = 32  # PAPER.md
+    c.total_steps = 300_000
+    c.optimizer.name = "adamw"
+    c.optimizer.lr = 1e-4
+    c.optimizer.warmup_steps = 2_000
+    c.optimizer.decay = "cosine"
+    c.optimizer.clip_norm = 1.0
+
+    c.data.sequence_tokens = 40  # context (19) + one window (20) + the end token
+    c.data.text_len = 32  # text feature positions
+
+    # Model keys are those of scemos_jax.models.registry; bev_encoder follows encoders.bev.
+    m = c.model = type(c)()
+    m.codebook_size = 1024  # the tokenizer's K (the head adds the end token)
+    m.num_layers = 8
+    m.num_heads = 8
+    m.width = 512
+    m.mlp_ratio = 4
+    m.dropout = 0.1
+    m.max_len = 128
+    m.num_bev_tokens = 49  # 7x7
+    m.bev_cnn_widths = (32, 64, 128, 256, 256)
+    m.bev_cnn_dim = 256
+    m.loss = type(c)()
+    m.loss.p_drop_text = 0.1  # classifier-free guidance: each condition dropped in training
+    m.loss.p_drop_bev = 0.1
+    c.sampling = type(c)()
+    c.sampling.guidance_scale = 2.5
+    c.sampling.temperature = 1.0
+    c.sampling.top_k = 0
+
+    if variant == "released":
+        c.optimizer.lr = 7e-5
+        c.optimizer.warmup_steps = 0
+        c.optimizer.decay = "constant"
+        m.num_layers = 12
+        m.loss.p_drop_text = 0.0  # no guidance
+        m.loss.p_drop_bev = 0.0
+        c.sampling.guidance_scale = 1.0
+        c.scene.radius = 1.0
+    elif variant == "synthetic":
+        c.total_steps = 30_000
+        c.log_every = 50
+        c.checkpoint_every = 2_000
+        c.optimizer.lr = 3e-4
+        c.optimizer.warmup_steps = 500
+        m.codebook_size = 512
+        m.num_layers = 4
+        m.num_heads = 4
+        m.width = 256
+    elif variant == "tiny":
+        common.make_tiny(c)
+        m.codebook_size = 32
+        m.num_layers = 2
+        m.num_heads = 2
+        m.width = 32
+        m.max_len = 40
+        m.bev_cnn_widths = (8, 16)
+        m.bev_cnn_dim = 16
+        m.dropout = 0.0
+        c.data.text_len = 8
+        c.data.bev_size = 32
+        c.encoders.text_dim = 16
+        c.encoders.bev_dim = 16
+    return c

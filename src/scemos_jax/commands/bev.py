@@ -1,0 +1,62 @@
+"""`scemos bev DATA SCENE_ID --start X,Z --yaw DEG --out bev.png`: render one BEV image to look at."""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+
+from scemos_jax.errors import ScemosError
+
+NAME = "bev"
+HELP = "render a scene's bird's-eye view with the start marked (a PNG)"
+
+
+def parse_start(text: str) -> tuple[float, float]:
+    """'X,Z' in metres -> (x, z)."""
+    try:
+        x, z = (float(p) for p in text.split(","))
+    except ValueError:
+        raise ScemosError(f"--start must be X,Z in metres (e.g. 1.5,-0.3), got {text!r}") from None
+    if not (math.isfinite(x) and math.isfinite(z)):
+        raise ScemosError(f"--start must be finite, got {text!r}")
+    return x, z
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("data", help="dataset folder")
+    parser.add_argument("scene_id", help="scene id in the dataset")
+    parser.add_argument("--start", required=True, help="root start X,Z in metres")
+    parser.add_argument("--yaw", type=float, default=0.0, help="start heading in degrees (0 faces +z)")
+    parser.add_argument("--out", required=True, help="output PNG")
+    parser.add_argument("--size", type=int, default=224, help="image side in pixels")
+    parser.add_argument("--spp", type=int, default=4, help="samples per pixel")
+    parser.add_argument("--ceiling-cut", type=float, default=2.0, help="geometry above this y (m) is removed")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--variant", default=None, help="Mitsuba variant (default: best that works here)")
+
+
+def run(args) -> int:
+    import imageio.v3 as iio
+
+    from scemos_jax.data import open_dataset
+    from scemos_jax.scene.bev import render_bev
+
+    start = parse_start(args.start)
+    if not args.out.lower().endswith(".png"):
+        raise ScemosError(f"--out must be a .png file, got {args.out!r}")
+    scene = open_dataset(args.data).scene(args.scene_id)
+    image = render_bev(scene, start, math.radians(args.yaw), size=args.size, ceiling_cut=args.ceiling_cut,
+                       spp=args.spp, seed=args.seed, variant=args.variant)
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    os.makedirs(out_dir, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".bev.", suffix=".png")
+    os.close(fd)
+    try:
+        iio.imwrite(tmp, image, extension=".png")
+        os.replace(tmp, args.out)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    print(f"wrote {args.out} ({args.size}x{args.size})")
+    return 0

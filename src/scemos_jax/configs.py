@@ -1,0 +1,199 @@
+"""Experiment configs: load `experiments/FILE.py[:variant]`, apply `--config.a.b=value` overrides, save.
+
+A config file is a Python module with `get_config(arg=None) -> ml_collections.ConfigDict`. Overrides
+are parsed to the type of the field they replace, so `--config.optimizer.lr=1e-4` stays a float and
+`--config.model.causal=false` becomes a bool; an unknown key is an error that names it.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import json
+import os
+import pathlib
+import sys
+import tempfile
+from typing import Any, Iterable
+
+import ml_collections
+
+from scemos_jax.errors import ScemosError
+
+CONFIG_FILENAME = "config.json"
+
+_TRUE = {"true", "1", "yes", "on"}
+_FALSE = {"false", "0", "no", "off"}
+
+
+def _split_spec(spec: str) -> tuple[pathlib.Path, str | None]:
+    # A Windows drive letter never occurs here; the last ':' after '.py' separates the variant.
+    path, sep, variant = spec.rpartition(":")
+    if not sep or not path.endswith(".py"):
+        path, variant = spec, None
+    return pathlib.Path(path), (variant or None)
+
+
+def _import_config_module(path: pathlib.Path):
+    if not path.is_file():
+        raise ScemosError(f"config file not found: {path}")
+    folder = str(path.resolve().parent)
+    # Config files import their siblings (`common.py`); drop stale copies from other folders.
+    saved_path, saved_common = list(sys.path), sys.modules.pop("common", None)
+    sys.path.insert(0, folder)
+    try:
+        spec = importlib.util.spec_from_file_location(f"scemos_config_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    except ScemosError:
+        raise
+    except Exception as exc:  # a broken config file is the user's input problem
+        raise ScemosError(f"cannot import config {path}: {type(exc).__name__}: {exc}") from exc
+    finally:
+        sys.path[:] = saved_path
+        sys.modules.pop("common", None)
+        if saved_common is not None:
+            sys.modules["common"] = saved_common
+    if not hasattr(module, "get_config"):
+        raise ScemosError(f"config {path} defines no get_config(arg=None)")
+    return module
+
+
+def load_config(spec: str, overrides: Iterable[str] = ()) -> ml_collections.ConfigDict:
+    """Build the config named by `spec` ("experiments/vqvae.py:tiny") and apply `overrides`."""
+    path, variant = _split_spec(spec)
+    module = _import_config_module(path)
+    try:
+        config = module.get_config(variant)
+    except ScemosError:
+        raise
+    except (KeyError, ValueError) as exc:
+        raise ScemosError(f"config {path}: variant {variant!r}: {exc}") from exc
+    if not isinstance(config, ml_collections.ConfigDict):
+        raise ScemosError(f"config {path}: get_config must return an ml_collections.ConfigDict")
+    config = ml_collections.ConfigDict(config.to_dict())
+    apply_overrides(config, overrides)
+    return config
+
+
+def _parse_value(text: str, current: Any, key: str) -> Any:
+    if isinstance(current, bool):
+        low = text.strip().lower()
+        if low in _TRUE:
+            return True
+        if low in _FALSE:
+            return False
+        raise ScemosError(f"--config.{key}: expected a bool (true/false), got {text!r}")
+    if isinstance(current, int):
+        try:
+            return int(text)
+        except ValueError:
+            try:
+                as_float = float(text)
+            except ValueError:
+                as_float = None
+            if as_float is not None and as_float.is_integer():
+                return int(as_float)  # "1e5" for a step count
+            raise ScemosError(f"--config.{key}: expected an int, got {text!r}") from None
+    if isinstance(current, float):
+        try:
+            return float(text)
+        except ValueError:
+            raise ScemosError(f"--config.{key}: expected a float, got {text!r}") from None
+    if isinstance(current, (tuple, list)):
+        try:
+            value = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            raise ScemosError(f"--config.{key}: expected a tuple/list literal, got {text!r}") from None
+        if not isinstance(value, (tuple, list)):
+            value = (value,)
+        return type(current)(value)
+    if current is None:
+        # A field that is None by default takes a Python literal where one parses, else the string.
+        try:
+            return ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            return text
+    if isinstance(current, str):
+        return text
+    raise ScemosError(f"--config.{key}: cannot override a field of type {type(current).__name__}")
+
+
+def apply_overrides(config: ml_collections.ConfigDict, overrides: Iterable[str]) -> None:
+    """Apply `--config.a.b=value` (or `a.b=value`) strings in place; unknown keys raise ScemosError."""
+    for raw in overrides:
+        item = raw[len("--config."):] if raw.startswith("--config.") else raw
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ScemosError(f"bad override {raw!r}: expected --config.KEY=VALUE")
+        parts = key.split(".")
+        node = config
+        for i, part in enumerate(parts[:-1]):
+            if not isinstance(node, ml_collections.ConfigDict) or part not in node:
+                raise ScemosError(f"unknown config key {'.'.join(parts[:i + 1])!r} (in --config.{key})")
+            node = node[part]
+        leaf = parts[-1]
+        if not isinstance(node, ml_collections.ConfigDict) or leaf not in node:
+            raise ScemosError(f"unknown config key {key!r}")
+        if isinstance(node[leaf], ml_collections.ConfigDict):
+            raise ScemosError(f"--config.{key} names a group, not a value")
+        value = _parse_value(text, node[leaf], key)
+        with node.unlocked():
+            node[leaf] = value
+
+
+def config_to_json(config: ml_collections.ConfigDict) -> str:
+    """A stable JSON text of the config (sorted keys; tuples become lists)."""
+    return json.dumps(config.to_dict(), indent=2, sort_keys=True, default=str)
+
+
+def atomic_write_text(path: os.PathLike, text: str) -> None:
+    """Write `text` to `path` via a temporary file and rename, so readers never see half a file."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_config(config: ml_collections.ConfigDict, workdir: os.PathLike) -> pathlib.Path:
+    """Write the resolved config to WORKDIR/config.json (atomically) and return the path."""
+    path = pathlib.Path(workdir) / CONFIG_FILENAME
+    atomic_write_text(path, config_to_json(config) + "\n")
+    return path
+
+
+def config_from_workdir(workdir: os.PathLike) -> ml_collections.ConfigDict:
+    """The config a workdir was trained with (WORKDIR/config.json)."""
+    path = pathlib.Path(workdir) / CONFIG_FILENAME
+    if not path.is_file():
+        raise ScemosError(f"{workdir} has no {CONFIG_FILENAME}: not a training workdir")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ScemosError(f"{path}: not valid JSON ({exc})") from exc
+    return ml_collections.ConfigDict(data)
+
+
+def config_differences(a: ml_collections.ConfigDict, b: ml_collections.ConfigDict) -> list[str]:
+    """Dotted keys whose values differ between two configs (JSON-normalised, so tuples equal lists)."""
+    da, db = json.loads(config_to_json(a)), json.loads(config_to_json(b))
+    out: list[str] = []
+
+    def walk(x, y, prefix):
+        if isinstance(x, dict) and isinstance(y, dict):
+            for k in sorted(set(x) | set(y)):
+                walk(x.get(k, "<missing>"), y.get(k, "<missing>"), f"{prefix}{k}.")
+        elif x != y:
+            out.append(prefix[:-1])
+
+    walk(da, db, "")
+    return out

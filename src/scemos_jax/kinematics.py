@@ -1,0 +1,129 @@
+"""Forward and inverse kinematics of the 22-joint tree (skeleton.PARENTS), metres and radians.
+
+FK: world_rot[j] = world_rot[parent] @ local[j];  pos[j] = pos[parent] + world_rot[parent] @ offset[j].
+So the local rotation of joint j orients j's children; leaves' rotations move nothing.
+
+IK (positions -> local rotations): the root rotation and spine3's (the two joints with several
+children) come from two-vector frames (hip across + spine1; collar across + neck), every other
+joint with a child gets the minimal swing taking its child's rest offset onto the observed bone;
+leaves get the identity. With the skeleton's own offsets FK(IK(p)) == p up to rounding.
+
+Array-namespace generic (see rotations.array_namespace): numpy in -> numpy out (float64 exact),
+jax in -> jax out (jit-able, differentiable).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scemos_jax import rotations as R
+from scemos_jax.skeleton import CHILDREN, NUM_JOINTS, PARENTS, rest_template
+
+_ROOT_ACROSS = (1, 2)    # left hip - right hip
+_ROOT_UP = 3             # spine1
+_SPINE3 = 9
+_SPINE3_ACROSS = (13, 14)  # left collar - right collar
+_SPINE3_UP = 12          # neck
+
+
+def _check_joints(name, a, last=(NUM_JOINTS, 3)):
+    if a.ndim < len(last) or tuple(a.shape[-len(last):]) != last:
+        raise ValueError(f"{name}: expected shape (..., {', '.join(map(str, last))}), got {tuple(a.shape)}")
+
+
+def forward_kinematics_full(local_rots, root_pos, offsets):
+    """World joint positions (..., 22, 3) and world rotations (..., 22, 3, 3).
+
+    local_rots: (..., 22, 3, 3) local rotation matrices; root_pos: (..., 3) metres;
+    offsets: (22, 3) or (..., 22, 3) rest offsets from each joint's parent (row 0 ignored).
+    """
+    xp = R.array_namespace(local_rots, root_pos, offsets)
+    local_rots, root_pos, offsets = (xp.asarray(a) for a in (local_rots, root_pos, offsets))
+    _check_joints("forward_kinematics local_rots", local_rots, (NUM_JOINTS, 3, 3))
+    _check_joints("forward_kinematics offsets", offsets)
+    world_rot = [local_rots[..., 0, :, :]]
+    pos = [root_pos + xp.zeros_like(local_rots[..., 0, :, 0])]
+    for j in range(1, NUM_JOINTS):
+        p = int(PARENTS[j])
+        pos.append(pos[p] + (world_rot[p] @ offsets[..., j, :, None])[..., 0])
+        world_rot.append(world_rot[p] @ local_rots[..., j, :, :])
+    return xp.stack(pos, axis=-2), xp.stack(world_rot, axis=-3)
+
+
+def forward_kinematics(local_rots, root_pos, offsets):
+    """World joints (..., 22, 3) from local rotations (..., 22, 3, 3), root (..., 3), offsets (22|..., 3)."""
+    return forward_kinematics_full(local_rots, root_pos, offsets)[0]
+
+
+def bone_lengths(joints):
+    """Distance of each joint from its parent (..., 22) (0 for the root). joints: (..., 22, 3)."""
+    xp = R.array_namespace(joints)
+    joints = xp.asarray(joints)
+    bones = joints - joints[..., PARENTS.clip(0), :]
+    return xp.sqrt(xp.sum(bones * bones, axis=-1))
+
+
+def bone_offsets(joints, template=None):
+    """Rest offsets (..., 22, 3) for a sequence: median bone lengths along the template's directions.
+
+    joints: (..., T, 22, 3) world joints (metres); template: (22, 3) rest offsets whose directions
+    are used (default `skeleton.rest_template()`); lengths are medians over the T frames.
+    """
+    xp = R.array_namespace(joints)
+    joints = xp.asarray(joints)
+    _check_joints("bone_offsets joints", joints)
+    if joints.ndim < 3:
+        raise ValueError(f"bone_offsets: expected (..., T, 22, 3), got {tuple(joints.shape)}")
+    tpl = rest_template() if template is None else np.asarray(template, dtype=np.float64)
+    directions = np.zeros_like(tpl)
+    n = np.linalg.norm(tpl[1:], axis=-1, keepdims=True)
+    directions[1:] = tpl[1:] / np.where(n > 0, n, 1.0)
+    lengths = xp.median(bone_lengths(joints), axis=-2)
+    return lengths[..., None] * xp.asarray(directions, dtype=joints.dtype)
+
+
+def inverse_kinematics(joints, offsets):
+    """Local rotations (..., 22, 3, 3) and root position (..., 3) that reproduce `joints` under FK.
+
+    joints: (..., 22, 3) world positions (metres); offsets: (22, 3) or (..., 22, 3) rest offsets.
+    Exact (to rounding) when the joints come from a rigid skeleton with these offsets; otherwise
+    every bone keeps its observed direction and takes the offset's length (the two branching
+    joints fit their children's plane, so those children can also be off in direction).
+    """
+    xp = R.array_namespace(joints, offsets)
+    joints, offsets = xp.asarray(joints), xp.asarray(offsets)
+    _check_joints("inverse_kinematics joints", joints)
+    _check_joints("inverse_kinematics offsets", offsets)
+    offsets = offsets + xp.zeros_like(joints)
+    eye = xp.eye(3, dtype=joints.dtype) + xp.zeros_like(joints[..., 0, :, None])
+    world = [None] * NUM_JOINTS
+    local = [eye] * NUM_JOINTS
+
+    left, right = _ROOT_ACROSS
+    # Hip offsets are relative to the pelvis, so their difference is the rest across vector.
+    rest_root = R.frame_from_two_vectors(offsets[..., left, :] - offsets[..., right, :], offsets[..., _ROOT_UP, :])
+    seen_root = R.frame_from_two_vectors(joints[..., left, :] - joints[..., right, :],
+                                         joints[..., _ROOT_UP, :] - joints[..., 0, :])
+    world[0] = seen_root @ xp.swapaxes(rest_root, -1, -2)
+    local[0] = world[0]
+    for j in range(1, NUM_JOINTS):
+        parent_rot = world[int(PARENTS[j])]
+        kids = CHILDREN[j]
+        if not kids:
+            world[j] = parent_rot
+            continue
+        if j == _SPINE3:
+            left, right = _SPINE3_ACROSS
+            # Rest frame is relative to spine3 itself: offsets of the collars/neck from joint 9.
+            rest = R.frame_from_two_vectors(offsets[..., left, :] - offsets[..., right, :],
+                                            offsets[..., _SPINE3_UP, :])
+            seen = R.frame_from_two_vectors(joints[..., left, :] - joints[..., right, :],
+                                            joints[..., _SPINE3_UP, :] - joints[..., j, :])
+            world[j] = seen @ xp.swapaxes(rest, -1, -2)
+            local[j] = xp.swapaxes(parent_rot, -1, -2) @ world[j]
+            continue
+        c = kids[0]
+        bone_in_parent = (xp.swapaxes(parent_rot, -1, -2) @ (joints[..., c, :] - joints[..., j, :])[..., None])[..., 0]
+        local[j] = R.matrix_between(offsets[..., c, :], bone_in_parent)
+        world[j] = parent_rot @ local[j]
+    return xp.stack(local, axis=-3), joints[..., 0, :]

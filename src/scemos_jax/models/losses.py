@@ -1,0 +1,166 @@
+"""Loss functions of the four models, as pure functions of (model, variables, batch, rng, train).
+
+Each returns (loss scalar float32, aux); differentiate with respect to variables["params"]. Batch
+keys and shapes are listed in docs/models.md; the weights are keyword arguments (registry.build_loss
+reads them from a config's `loss` block).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from scemos_jax.errors import ScemosError
+from scemos_jax.motion.layout import GROUPS
+
+Batch = Mapping[str, jax.Array]
+
+
+def _require(batch: Batch, keys: tuple[str, ...], what: str) -> None:
+    missing = [k for k in keys if k not in batch]
+    if missing:
+        raise ScemosError(f"{what} batch lacks keys {missing}; it has {sorted(batch)}")
+
+
+def smooth_l1(x: jax.Array) -> jax.Array:
+    """Elementwise smooth-L1 (Huber, δ = 1): 0.5 x² where |x| < 1, else |x| − 0.5."""
+    ax = jnp.abs(x)
+    return jnp.where(ax < 1.0, 0.5 * x * x, ax - 0.5)
+
+
+def _masked_mean(values: jax.Array, mask: jax.Array) -> jax.Array:
+    """Mean of (B, T, C) over valid frames (mask (B, T)) and channels."""
+    w = mask.astype(jnp.float32)[..., None]
+    return (values * w).sum() / jnp.maximum(w.sum() * values.shape[-1], 1.0)
+
+
+def scene_input(model: Any, batch: Batch) -> jax.Array | None:
+    """The per-token scene array that `model.scene_repr` needs: batch["heightmap"], ["voxels"] or None."""
+    key = {"heightmap": "heightmap", "voxel": "voxels", "none": None}[model.scene_repr]
+    if key is None:
+        return None
+    _require(batch, (key,), f"tokenizer (scene.repr={model.scene_repr})")
+    return batch[key]
+
+
+def reconstruction_terms(recon: jax.Array, target: jax.Array, mask: jax.Array,
+                         group_weights: Mapping[str, float] | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Smooth-L1 per feature group (mean within a group), combined as Σ w_g L_g / Σ w_g.
+
+    group_weights None gives every group of motion.layout.GROUPS the weight 1. -> (loss, per-group).
+    """
+    weights = {name: 1.0 for name in GROUPS} if group_weights is None else dict(group_weights)
+    unknown = set(weights) - set(GROUPS)
+    if unknown:
+        raise ScemosError(f"unknown feature groups in group_weights: {sorted(unknown)}; known: {list(GROUPS)}")
+    err = smooth_l1(recon.astype(jnp.float32) - target.astype(jnp.float32))
+    per_group = {name: _masked_mean(err[..., sl], mask) for name, sl in GROUPS.items()}
+    total_w = sum(weights.values())
+    loss = sum(weights[n] * per_group[n] for n in weights) / max(total_w, 1e-8)
+    return loss, per_group
+
+
+def velocity_term(recon: jax.Array, target: jax.Array, mask: jax.Array) -> jax.Array:
+    """Smooth-L1 between consecutive-frame differences of recon and target, over frame pairs both valid."""
+    dr = recon[:, 1:] - recon[:, :-1]
+    dt = target[:, 1:] - target[:, :-1]
+    pair = mask[:, 1:] * mask[:, :-1]
+    return _masked_mean(smooth_l1(dr.astype(jnp.float32) - dt.astype(jnp.float32)), pair)
+
+
+def vqvae_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
+               lambda_rec: float = 1.0, lambda_vel: float = 0.5, beta: float = 0.1,
+               group_weights: Mapping[str, float] | None = None) -> tuple[jax.Array, tuple[dict, Any]]:
+    """λ_rec·rec + λ_vel·vel + β·commit. variables {"params", "codebook"} -> (loss, (metrics, codebook)).
+
+    With train=True the codebook's EMA update runs (rng feeds the dead-code reset) and the returned
+    codebook state is the updated one; otherwise it is variables["codebook"] unchanged.
+    """
+    _require(batch, ("motion",), "tokenizer")
+    motion = batch["motion"]
+    mask = batch.get("mask")
+    mask = jnp.ones(motion.shape[:2], jnp.float32) if mask is None else mask.astype(jnp.float32)
+    if train:
+        (recon, aux), state = model.apply(variables, motion, scene_input(model, batch), mask, train=True,
+                                          rngs={"reset": rng}, mutable=["codebook"])
+        codebook = state["codebook"]
+    else:
+        recon, aux = model.apply(variables, motion, scene_input(model, batch), mask, train=False)
+        codebook = variables["codebook"]
+    rec, per_group = reconstruction_terms(recon, motion, mask, group_weights)
+    vel = velocity_term(recon, motion, mask)
+    loss = lambda_rec * rec + lambda_vel * vel + beta * aux["commit_loss"]
+    metrics = {"loss": loss, "rec": rec, "vel": vel, "commit": aux["commit_loss"],
+               "perplexity": aux["perplexity"], "usage": aux["usage"],
+               **{f"rec_{name}": v for name, v in per_group.items()}}
+    return loss, (metrics, codebook)
+
+
+def draw_condition_drops(rng: jax.Array, batch_size: int, p_drop_text: float,
+                         p_drop_bev: float) -> tuple[jax.Array, jax.Array]:
+    """Independent per-sample Bernoulli drops for classifier-free guidance training -> two (B,) bool."""
+    kt, kb = jax.random.split(rng)
+    return (jax.random.bernoulli(kt, p_drop_text, (batch_size,)),
+            jax.random.bernoulli(kb, p_drop_bev, (batch_size,)))
+
+
+def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
+                 p_drop_text: float = 0.1, p_drop_bev: float = 0.1) -> tuple[jax.Array, dict]:
+    """Cross-entropy over loss_mask, with accuracy. Condition drops: batch["drop_text"/"drop_bev"] if
+    present, else drawn with the given probabilities when training, else none. -> (loss, metrics)."""
+    _require(batch, ("tokens", "targets", "loss_mask", "text", "text_mask"), "planner")
+    bev = batch["bev_image"] if model.bev_encoder == "cnn" else batch.get("bev")
+    if bev is None:
+        raise ScemosError(f"planner batch needs {'bev_image' if model.bev_encoder == 'cnn' else 'bev'}")
+    b = batch["tokens"].shape[0]
+    rng_drop, rng_dropout = jax.random.split(rng)
+    if "drop_text" in batch or "drop_bev" in batch:
+        zeros = jnp.zeros((b,), bool)
+        drop_text, drop_bev = batch.get("drop_text", zeros), batch.get("drop_bev", zeros)
+    elif train:
+        drop_text, drop_bev = draw_condition_drops(rng_drop, b, p_drop_text, p_drop_bev)
+    else:
+        drop_text = drop_bev = None
+    logits = model.apply(variables, batch["tokens"], batch["text"], batch["text_mask"], bev, drop_text,
+                         drop_bev, train=train, rngs={"dropout": rng_dropout} if train else None)
+    mask = batch["loss_mask"].astype(jnp.float32)
+    targets = jnp.where(mask > 0, batch["targets"], 0)  # PAD targets are out of the head's range
+    ce = optax.softmax_cross_entropy_with_integer_labels(logits, targets)
+    denom = jnp.maximum(mask.sum(), 1.0)
+    loss = (ce * mask).sum() / denom
+    acc = ((jnp.argmax(logits, -1) == targets) * mask).sum() / denom
+    return loss, {"loss": loss, "accuracy": acc, "tokens": mask.sum()}
+
+
+def refiner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
+                 lambda_r: float = 1.0, lambda_v: float = 1.0) -> tuple[jax.Array, dict]:
+    """λ_r·L1(v̂ − v) + λ_v·L1(Δv̂ − Δv) over valid frames (batch["mask"] optional). -> (loss, metrics)."""
+    del rng, train  # the refiner has no stochastic layers
+    _require(batch, ("motion", "trajectory"), "refiner")
+    target = batch["trajectory"].astype(jnp.float32)
+    mask = batch.get("mask")
+    mask = jnp.ones(target.shape[:2], jnp.float32) if mask is None else mask.astype(jnp.float32)
+    pred = model.apply(variables, batch["motion"]).astype(jnp.float32)
+    l_vel = _masked_mean(jnp.abs(pred - target), mask)
+    dp, dt = pred[:, 1:] - pred[:, :-1], target[:, 1:] - target[:, :-1]
+    l_acc = _masked_mean(jnp.abs(dp - dt), mask[:, 1:] * mask[:, :-1])
+    loss = lambda_r * l_vel + lambda_v * l_acc
+    return loss, {"loss": loss, "l1_velocity": l_vel, "l1_delta": l_acc}
+
+
+def evaluator_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array,
+                   train: bool) -> tuple[jax.Array, dict]:
+    """Symmetric InfoNCE between motion and text embeddings of the batch (pair i is the positive)."""
+    _require(batch, ("motion", "text", "text_mask"), "evaluator")
+    m, t, scale = model.apply(variables, batch["motion"], batch.get("mask"), batch["text"], batch["text_mask"],
+                              train=train, rngs={"dropout": rng} if train else None)
+    logits = scale * (m @ t.T)
+    labels = jnp.arange(m.shape[0])
+    l_mt = optax.softmax_cross_entropy_with_integer_labels(logits, labels).mean()
+    l_tm = optax.softmax_cross_entropy_with_integer_labels(logits.T, labels).mean()
+    loss = 0.5 * (l_mt + l_tm)
+    acc = (jnp.argmax(logits, axis=1) == labels).mean()
+    return loss, {"loss": loss, "accuracy_m2t": acc, "logit_scale": scale}

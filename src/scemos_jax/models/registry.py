@@ -1,0 +1,105 @@
+"""Build the models and their loss functions from ml_collections config blocks.
+
+Each builder reads one model block (e.g. `config.model`); missing keys take the paper defaults,
+unknown keys raise ScemosError (a typo must not silently fall back to a default). The keys are the
+tables in docs/models.md. `build_loss(kind, loss_cfg)` binds a `loss` block's weights.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Callable, Mapping
+
+from scemos_jax.errors import ScemosError
+from scemos_jax.models import losses
+from scemos_jax.models.evaluator import MotionEvaluator
+from scemos_jax.models.planner import MotionPlanner
+from scemos_jax.models.refiner import TrajectoryRefiner
+from scemos_jax.models.vqvae import MotionVQVAE
+
+_IGNORED = {"name", "loss"}  # a model block may carry its loss weights and a name beside the fields
+
+VQVAE_KEYS = {"width": "width", "code_dim": "code_dim", "codebook_size": "codebook_size",
+              "down_t": "down_t", "depth": "depth", "dilation_growth": "dilation_growth", "norm": "norm",
+              "act": "act", "causal": "causal", "encoder_causal": "encoder_causal",
+              "ema_decay": "ema_decay", "dead_threshold": "dead_threshold", "input_dim": "input_dim"}
+SCENE_KEYS = {"repr": "scene_repr", "fusion": "scene_fusion", "grid": "scene_grid",
+              "proj_dim": "scene_proj_dim", "cell_dim": "scene_cell_dim", "cell_patch": "scene_cell_patch",
+              "voxel_widths": "scene_voxel_widths", "fusion_heads": "fusion_heads"}
+PLANNER_KEYS = {k: k for k in ("codebook_size", "width", "num_layers", "num_heads", "mlp_ratio", "dropout",
+                               "max_len", "num_bev_tokens", "bev_encoder", "bev_cnn_widths", "bev_cnn_dim")}
+REFINER_KEYS = {k: k for k in ("width", "num_stacks", "depth", "dilation_growth", "norm", "act", "causal",
+                               "use_root_height")}
+EVALUATOR_KEYS = {k: k for k in ("input_dim", "width", "num_layers", "num_heads", "embed_dim", "dropout",
+                                 "temperature", "learn_temperature")}
+LOSS_KEYS = {
+    "vqvae": ("lambda_rec", "lambda_vel", "beta", "group_weights"),
+    "planner": ("p_drop_text", "p_drop_bev"),
+    "refiner": ("lambda_r", "lambda_v"),
+    "evaluator": (),
+}
+
+
+def _as_dict(cfg: Any) -> dict[str, Any]:
+    if cfg is None:
+        return {}
+    return dict(cfg.to_dict()) if hasattr(cfg, "to_dict") else dict(cfg)
+
+
+def _fields(cfg: Mapping[str, Any], table: Mapping[str, str], what: str) -> dict[str, Any]:
+    unknown = set(cfg) - set(table) - _IGNORED
+    if unknown:
+        raise ScemosError(f"{what} config: unknown keys {sorted(unknown)}; known: {sorted(table)}")
+    out = {}
+    for key, field in table.items():
+        if key in cfg:
+            value = cfg[key]
+            out[field] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
+def build_vqvae(cfg: Any) -> MotionVQVAE:
+    """MotionVQVAE from a block with the keys of VQVAE_KEYS and a `scene` sub-block (SCENE_KEYS)."""
+    d = _as_dict(cfg)
+    scene = d.pop("scene", {}) or {}
+    return MotionVQVAE(**_fields(d, VQVAE_KEYS, "vqvae"), **_fields(scene, SCENE_KEYS, "vqvae.scene"))
+
+
+def build_planner(cfg: Any) -> MotionPlanner:
+    """MotionPlanner from a block with the keys of PLANNER_KEYS."""
+    return MotionPlanner(**_fields(_as_dict(cfg), PLANNER_KEYS, "planner"))
+
+
+def build_refiner(cfg: Any) -> TrajectoryRefiner:
+    """TrajectoryRefiner from a block with the keys of REFINER_KEYS."""
+    return TrajectoryRefiner(**_fields(_as_dict(cfg), REFINER_KEYS, "refiner"))
+
+
+def build_evaluator(cfg: Any) -> MotionEvaluator:
+    """MotionEvaluator from a block with the keys of EVALUATOR_KEYS."""
+    return MotionEvaluator(**_fields(_as_dict(cfg), EVALUATOR_KEYS, "evaluator"))
+
+
+BUILDERS: dict[str, Callable[[Any], Any]] = {
+    "vqvae": build_vqvae, "planner": build_planner, "refiner": build_refiner, "evaluator": build_evaluator}
+LOSSES: dict[str, Callable[..., Any]] = {
+    "vqvae": losses.vqvae_loss, "planner": losses.planner_loss,
+    "refiner": losses.refiner_loss, "evaluator": losses.evaluator_loss}
+
+
+def build_model(kind: str, cfg: Any) -> Any:
+    """The model of `kind` ∈ {vqvae, planner, refiner, evaluator} from its config block."""
+    if kind not in BUILDERS:
+        raise ScemosError(f"unknown model kind {kind!r}; choose one of {sorted(BUILDERS)}")
+    return BUILDERS[kind](cfg)
+
+
+def build_loss(kind: str, loss_cfg: Any = None) -> Callable[..., Any]:
+    """loss_fn(model, variables, batch, rng, train) with the weights of a `loss` block bound."""
+    if kind not in LOSSES:
+        raise ScemosError(f"unknown model kind {kind!r}; choose one of {sorted(LOSSES)}")
+    d = _as_dict(loss_cfg)
+    unknown = set(d) - set(LOSS_KEYS[kind])
+    if unknown:
+        raise ScemosError(f"{kind} loss config: unknown keys {sorted(unknown)}; known: {list(LOSS_KEYS[kind])}")
+    return functools.partial(LOSSES[kind], **d)

@@ -1,0 +1,155 @@
+"""The shared training loop: one jitted step per update, logs, checkpoints, resume, NaN guard.
+
+`train(config, workdir, task)` runs `config.total_steps` updates (steps count from 1). Rerunning
+it on the same workdir resumes from the newest intact checkpoint and ends with exactly the
+parameters and logged losses of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import sys
+from typing import Sequence
+
+import jax
+import ml_collections
+import optax
+from tqdm import tqdm
+
+from scemos_jax import configs
+from scemos_jax.errors import ScemosError
+from scemos_jax.train import logging as run_logging
+from scemos_jax.train.checkpoint import Checkpointer, abstract_like
+from scemos_jax.train.optim import learning_rate_schedule, make_optimizer
+from scemos_jax.train.sharding import local_batch_size, make_mesh, replicate, replicated, shard_batch
+from scemos_jax.train.state import TrainState, all_finite, create_state, host_copy
+from scemos_jax.train.tasks import Task
+
+
+class TrainingDiverged(ScemosError):
+    """The loss became NaN or infinite; the run stopped without writing a checkpoint."""
+
+
+def make_train_step(task: Task, tx: optax.GradientTransformation, schedule, mesh):
+    """`train_step(state, batch, rng) -> (state, metrics)`, jitted with the state donated.
+
+    rng is the run's base key; the step's randomness is fold_in(rng, step) with step = state.step + 1.
+    """
+
+    def train_step(state: TrainState, batch, rng):
+        step = state.step + 1
+        key = jax.random.fold_in(rng, step)
+
+        def loss_of(params):
+            return task.loss_fn({"params": params, **state.extra}, batch, key)
+
+        (loss, (metrics, new_extra)), grads = jax.value_and_grad(loss_of, has_aux=True)(state.params)
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        out = {"loss": loss, **metrics, "grad_norm": optax.global_norm(grads), "lr": schedule(state.step)}
+        new_state = state.replace(step=step, params=params, opt_state=opt_state,
+                                  extra={**state.extra, **dict(new_extra)})
+        return new_state, out
+
+    rep = replicated(mesh)
+    return jax.jit(train_step, donate_argnums=(0,), out_shardings=(rep, rep))
+
+
+def init_state(config, task: Task, tx, mesh, sample_batch) -> TrainState:
+    """A fresh, replicated state from the seed and a sample batch (only its shapes matter)."""
+    key = replicate(jax.random.PRNGKey(int(config.seed)), mesh)
+
+    def build(k, batch):
+        return create_state(task.init_variables(jax.random.fold_in(k, 0), batch), tx, int(config.seed))
+
+    return jax.jit(build, out_shardings=replicated(mesh))(key, sample_batch)
+
+
+def check_workdir_config(workdir: pathlib.Path, config: ml_collections.ConfigDict, force: bool) -> None:
+    """A workdir remembers its config; resuming with another one is refused unless forced."""
+    if not (workdir / configs.CONFIG_FILENAME).exists():
+        return
+    old = configs.config_from_workdir(workdir)
+    diff = configs.config_differences(old, config)
+    if diff and not force:
+        shown = ", ".join(diff[:8]) + (" ..." if len(diff) > 8 else "")
+        raise ScemosError(f"{workdir} was trained with a different config (differs in: {shown}); "
+                          "use another --workdir, or --force to continue with the new config")
+
+
+def train(config: ml_collections.ConfigDict, workdir, task: Task, *,
+          devices: Sequence[jax.Device] | None = None, force: bool = False,
+          progress: bool = True) -> TrainState:
+    """Train `task` for `config.total_steps` updates in `workdir`, resuming if it holds checkpoints."""
+    workdir = pathlib.Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    check_workdir_config(workdir, config, force)
+    is_main = jax.process_index() == 0
+    if is_main:
+        configs.save_config(config, workdir)
+    config_json = configs.config_to_json(config)
+
+    total = int(config.total_steps)
+    log_every, ckpt_every = max(int(config.log_every), 1), max(int(config.checkpoint_every), 1)
+    mesh = make_mesh(devices)
+    data_iter = task.make_data(config, local_batch_size(int(config.batch_size), mesh),
+                               jax.process_index(), jax.process_count())
+    # The first batch fixes the shapes for initialisation; rewind so training still sees it.
+    before = data_iter.get_state()
+    sample = shard_batch(next(data_iter), mesh)
+    data_iter.set_state(before)
+
+    schedule = learning_rate_schedule(config.optimizer, total)
+    tx = make_optimizer(config.optimizer, total)
+    state = init_state(config, task, tx, mesh, sample)
+    checkpointer = Checkpointer(workdir, int(config.keep_checkpoints))
+    restored = checkpointer.restore_latest(abstract_like(state), data_iter)
+    if restored is not None:
+        state = restored
+    start = int(host_copy(state.step))
+    if restored is not None and is_main:
+        print(f"resuming from step {start}", flush=True)
+
+    logger = run_logging.MetricsLogger(workdir, resume_step=start)
+    logger.write_environment(mesh)
+    train_step = make_train_step(task, tx, schedule, mesh)
+    rng = replicate(host_copy(state.rng), mesh)  # a separate buffer: the state's own is donated
+    plot_each = bool(config.get("plot_every_checkpoint", True))
+
+    bar = tqdm(total=total, initial=start, unit="step", dynamic_ncols=True,
+               disable=not (progress and is_main), file=sys.stderr)
+    try:
+        for step in range(start + 1, total + 1):
+            try:
+                batch = next(data_iter)
+            except StopIteration:
+                raise ScemosError(f"the {task.name} data stream ended at step {step}; it must repeat") from None
+            state, metrics = train_step(state, shard_batch(batch, mesh), rng)
+            loss = float(host_copy(metrics["loss"]))
+            if not math.isfinite(loss):
+                logger.log(step, host_copy(metrics))
+                last = checkpointer.latest_step()
+                where = f"step {last} in {checkpointer.directory}" if last is not None else "none"
+                raise TrainingDiverged(f"loss is {loss} at step {step}; stopped without saving "
+                                       f"(last good checkpoint: {where})")
+            if step % log_every == 0 or step == total:
+                logger.log(step, host_copy(metrics))
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss:.4g}", refresh=False)
+            if step % ckpt_every == 0 or step == total:
+                if not bool(host_copy(all_finite(state))):
+                    raise TrainingDiverged(f"the train state holds NaN/inf after step {step} (loss {loss}); "
+                                           "stopped without saving")
+                checkpointer.save(state, data_iter, config_json)
+                logger.flush()
+                if is_main:
+                    bar.write(f"checkpoint saved at step {step}")
+                    if plot_each:
+                        run_logging.plot_metrics(workdir)
+    finally:
+        bar.close()
+        logger.close()
+        checkpointer.close()
+    run_logging.plot_metrics(workdir)
+    return state

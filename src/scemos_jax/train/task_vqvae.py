@@ -1,0 +1,42 @@
+"""Training task of the motion tokenizer (VQ-VAE): batches {"motion" (B,80,263), "heightmap" (B,20,g,g)
+or "voxels" (B,20,g,g,g) per config.scene.repr}; the codebook's EMA state is the mutable collection."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scemos_jax.models import losses
+from scemos_jax.models.registry import build_loss, build_vqvae
+from scemos_jax.train.tasks import Task, init_rngs, loss_block, model_block, pipeline_data
+
+
+def build_model(config):
+    block = model_block(config)
+    block["scene"] = {**block.get("scene", {}), "repr": config.scene.repr, "fusion": config.scene.fusion,
+                      "grid": int(config.scene.grid)}
+    return build_vqvae(block)
+
+
+def batch_spec(config) -> dict:
+    window, n_tok, g = int(config.data.window), int(config.data.tokens_per_window), int(config.scene.grid)
+    spec = {"motion": ((window, int(config.model.input_dim)), np.float32)}
+    if config.scene.repr == "heightmap":
+        spec["heightmap"] = ((n_tok, g, g), np.float32)
+    elif config.scene.repr == "voxel":
+        spec["voxels"] = ((n_tok, g, g, g), np.float32)
+    return spec
+
+
+def make_task(config) -> Task:
+    model = build_model(config)
+    loss = build_loss("vqvae", loss_block(config))
+
+    def init_variables(rng, batch):
+        return model.init(init_rngs(rng), batch["motion"], losses.scene_input(model, batch), train=False)
+
+    def loss_fn(variables, batch, rng):
+        value, (metrics, codebook) = loss(model, variables, batch, rng, True)
+        return value, (metrics, {"codebook": codebook})
+
+    return Task(name="vqvae", init_variables=init_variables, loss_fn=loss_fn,
+                make_data=pipeline_data("vqvae"), batch_spec=batch_spec(config))

@@ -1,0 +1,136 @@
+"""A small stand-in task for the training-loop tests: an MLP with dropout and a mutable "stats"
+collection (an EMA of the inputs, updated by the loss like the VQ codebook state), fed by a grain
+pipeline (shuffle, map, batch, per-process slice). Runnable as a script for the subprocess tests:
+
+    python tests/train_toy.py WORKDIR [--devices N] [--gate FILE --gate-step S] [--nan-step S] [--steps T]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import flax.linen as nn
+import grain
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+
+IN_DIM, OUT_DIM, N_EXAMPLES = 6, 3, 200
+
+
+class ToyModel(nn.Module):
+    hidden: int = 32
+
+    @nn.compact
+    def __call__(self, x, train: bool):
+        mean = self.variable("stats", "mean", jnp.zeros, (x.shape[-1],), jnp.float32)
+        if train and not self.is_initializing():
+            mean.value = 0.9 * mean.value + 0.1 * jnp.mean(x, axis=0)
+        h = nn.gelu(nn.Dense(self.hidden)(x - mean.value))
+        h = nn.Dropout(0.1, deterministic=not train)(h)
+        return nn.Dense(OUT_DIM)(h)
+
+
+def toy_config(**overrides) -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.task = "toy"
+    c.seed = 0
+    c.total_steps = 20
+    c.batch_size = 8
+    c.log_every = 1
+    c.checkpoint_every = 5
+    c.keep_checkpoints = 3
+    c.plot_every_checkpoint = False
+    c.optimizer = ml_collections.ConfigDict(dict(
+        name="adamw", lr=3e-3, weight_decay=1e-4, warmup_steps=3, decay="cosine",
+        final_lr_fraction=0.0, clip_norm=1.0, b1=0.9, b2=0.999))
+    c.data = ml_collections.ConfigDict(dict(shuffle_seed=3, nan_step=-1, gate="", gate_step=-1))
+    for k, v in overrides.items():
+        node = c
+        *head, leaf = k.split(".")
+        for h in head:
+            node = node[h]
+        node[leaf] = v
+    return c
+
+
+def _examples() -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((N_EXAMPLES, IN_DIM)).astype(np.float32)
+    w = rng.standard_normal((IN_DIM, OUT_DIM)).astype(np.float32)
+    return x, (np.tanh(x @ w) + 0.05 * rng.standard_normal((N_EXAMPLES, OUT_DIM))).astype(np.float32)
+
+
+def make_data(config, local_batch, process_index, process_count):
+    x, y = _examples()
+    global_batch = local_batch * process_count
+    nan_step, gate, gate_step = int(config.data.nan_step), str(config.data.gate), int(config.data.gate_step)
+
+    def finish(index, batch):
+        step = index + 1  # batch `index` feeds update `index + 1`
+        if gate and step >= gate_step:
+            while not os.path.exists(gate):  # hold the run here until the test has killed it
+                time.sleep(0.05)
+        if step == nan_step:
+            batch = {**batch, "x": np.full_like(batch["x"], np.nan)}
+        lo = process_index * local_batch
+        return {k: v[lo:lo + local_batch] for k, v in batch.items()}
+
+    ds = (grain.MapDataset.range(N_EXAMPLES).shuffle(seed=int(config.data.shuffle_seed)).repeat()
+          .map(lambda i: {"x": x[i], "y": y[i]}).batch(global_batch, drop_remainder=True)
+          .map_with_index(finish))
+    return iter(ds.to_iter_dataset(grain.ReadOptions(num_threads=1, prefetch_buffer_size=2)))
+
+
+def make_task(config=None, data=None):
+    from scemos_jax.train.tasks import Task
+
+    model = ToyModel()
+
+    def init_variables(rng, batch):
+        return model.init({"params": rng}, batch["x"], train=False)
+
+    def loss_fn(variables, batch, rng):
+        pred, updates = model.apply(variables, batch["x"], train=True, rngs={"dropout": rng}, mutable=["stats"])
+        loss = jnp.mean((pred - batch["y"]) ** 2)
+        return loss, ({"mae": jnp.mean(jnp.abs(pred - batch["y"]))}, updates)
+
+    return Task(name="toy", init_variables=init_variables, loss_fn=loss_fn, make_data=data or make_data,
+                batch_spec={"x": ((IN_DIM,), np.float32), "y": ((OUT_DIM,), np.float32)})
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("workdir")
+    p.add_argument("--devices", type=int, default=0)
+    p.add_argument("--steps", type=int, default=20)
+    p.add_argument("--gate", default="")
+    p.add_argument("--gate-step", type=int, default=-1)
+    p.add_argument("--nan-step", type=int, default=-1)
+    p.add_argument("--coordinator", default="")
+    p.add_argument("--process-id", type=int, default=0)
+    p.add_argument("--num-processes", type=int, default=1)
+    args = p.parse_args(argv)
+    if args.coordinator:
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    from scemos_jax.errors import ScemosError
+    from scemos_jax.train.loop import train
+
+    config = toy_config(total_steps=args.steps, **{"data.gate": args.gate, "data.gate_step": args.gate_step,
+                                                   "data.nan_step": args.nan_step})
+    devices = jax.devices()[: args.devices] if args.devices else None
+    try:
+        train(config, args.workdir, make_task(config), devices=devices, progress=False)
+    except ScemosError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
