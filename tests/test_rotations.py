@@ -26,6 +26,13 @@ def canonical(q):
     return np.where(q[..., :1] < 0, -q, q)
 
 
+def assert_same_quat(a, b, atol):
+    """q and -q are the same rotation (and near angle π float32 cannot tell which sign w has)."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    err = np.minimum(np.abs(a - b).max(-1), np.abs(a + b).max(-1))
+    assert err.max() < atol, err.max()
+
+
 def random_rotations(seed, near=None):
     """N rotations; near='zero' or 'pi' puts the angles within 1e-6..1e-3 of the singular point."""
     rng = np.random.default_rng(seed)
@@ -55,8 +62,9 @@ def test_quat_matrix_vs_scipy(seed, near):
     rot = random_rotations(seed, near)
     q = scipy_wxyz(rot)
     np.testing.assert_allclose(quat_to_matrix(jnp.asarray(q, jnp.float32)), rot.as_matrix(), atol=2e-6)
-    np.testing.assert_allclose(canonical(matrix_to_quat(jnp.asarray(rot.as_matrix(), jnp.float32))),
-                               canonical(q), atol=3e-6)
+    q32 = matrix_to_quat(jnp.asarray(rot.as_matrix(), jnp.float32))
+    assert (np.asarray(q32)[:, 0] >= 0).all()
+    assert_same_quat(q32, q, 3e-6)
     # The numpy path is float64 and exact to rounding.
     np.testing.assert_allclose(R.matrix_to_quat(rot.as_matrix()), canonical(q), atol=1e-12)
 
@@ -81,7 +89,7 @@ def test_axis_angle_vs_scipy(seed, near):
 def test_quaternion_algebra_vs_scipy(seed):
     a, b = random_rotations(seed), random_rotations(seed + 1)
     qa, qb = jnp.asarray(scipy_wxyz(a), jnp.float32), jnp.asarray(scipy_wxyz(b), jnp.float32)
-    np.testing.assert_allclose(canonical(quat_multiply(qa, qb)), canonical(scipy_wxyz(a * b)), atol=2e-6)
+    assert_same_quat(quat_multiply(qa, qb), scipy_wxyz(a * b), 2e-6)
     v = np.random.default_rng(seed).normal(size=(N, 3))
     np.testing.assert_allclose(quat_rotate(qa, jnp.asarray(v, jnp.float32)), a.apply(v), atol=2e-5)
     np.testing.assert_allclose(canonical(R.quat_inverse(scipy_wxyz(a))), canonical(scipy_wxyz(a.inv())), atol=1e-12)
@@ -125,19 +133,28 @@ def test_rot6d_nearly_parallel_columns_give_a_rotation():
         np.testing.assert_allclose(np.asarray(m)[:, :, 0], a1 / np.linalg.norm(a1, axis=-1, keepdims=True), atol=1e-6)
 
 
-def test_gradients_are_finite_at_singular_points():
+def _singular_gradients():
     zero = jnp.zeros(3)
-    assert np.isfinite(jax.grad(lambda v: R.axis_angle_to_matrix(v).sum())(zero)).all()
-    assert np.isfinite(jax.grad(lambda q: R.quat_to_axis_angle(q).sum())(jnp.array([1.0, 0, 0, 0]))).all()
-    assert np.isfinite(jax.grad(lambda v: R.normalize(v).sum())(zero)).all()
-    par = jnp.array([1.0, 0, 0, 1.0, 0, 0])
-    assert np.isfinite(jax.grad(lambda d: R.rot6d_to_matrix(d).sum())(par)).all()
     u = jnp.array([0.0, 1.0, 0.0])
-    assert np.isfinite(jax.grad(lambda v: R.matrix_between(u, v).sum())(-u)).all()
-    # The small-angle series is continuous with the exact formula.
-    g_small = jax.grad(lambda v: R.axis_angle_to_matrix(v)[0, 1])(jnp.array([0.0, 0.0, 0.9e-3]))
-    g_big = jax.grad(lambda v: R.axis_angle_to_matrix(v)[0, 1])(jnp.array([0.0, 0.0, 1.1e-3]))
-    np.testing.assert_allclose(g_small, g_big, atol=1e-5)
+    entry01 = jax.grad(lambda v: R.axis_angle_to_matrix(v)[0, 1])
+    return [
+        jax.grad(lambda v: R.axis_angle_to_matrix(v).sum())(zero),
+        jax.grad(lambda q: R.quat_to_axis_angle(q).sum())(jnp.array([1.0, 0, 0, 0])),
+        jax.grad(lambda v: R.normalize(v).sum())(zero),
+        jax.grad(lambda d: R.rot6d_to_matrix(d).sum())(jnp.array([1.0, 0, 0, 1.0, 0, 0])),
+        jax.grad(lambda v: R.matrix_between(u, v).sum())(-u),
+        # Either side of the small-angle switch: the series is continuous with the exact formula.
+        entry01(jnp.array([0.0, 0.0, 0.9e-3])), entry01(jnp.array([0.0, 0.0, 1.1e-3])),
+    ]
+
+
+def test_gradients_are_finite_at_singular_points():
+    grads = jax.jit(_singular_gradients)()
+    for g in grads:
+        assert np.isfinite(np.asarray(g)).all()
+    np.testing.assert_allclose(grads[-2], grads[-1], atol=1e-5)
+    # d R[0,1] / d aa_z at aa = 0 is -1 (R ≈ I + [aa]x), a value that can fail.
+    np.testing.assert_allclose(grads[-2][2], -1.0, atol=1e-5)
 
 
 @FAST
@@ -185,7 +202,7 @@ def test_numpy_and_jax_paths_agree_and_keep_dtype():
     m = rot.as_matrix()
     q64 = R.matrix_to_quat(m)
     assert q64.dtype == np.float64 and isinstance(q64, np.ndarray)
-    q32 = R.matrix_to_quat(jnp.asarray(m, jnp.float32))
+    q32 = matrix_to_quat(jnp.asarray(m, jnp.float32))
     assert isinstance(q32, jax.Array) and q32.dtype == jnp.float32
     np.testing.assert_allclose(q32, q64, atol=3e-6)
 

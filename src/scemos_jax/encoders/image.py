@@ -54,6 +54,8 @@ class ImageEncoder:
         settings = module.settings
         if crop < settings.patch_size * grid:
             raise ScemosError(f"crop {crop} px gives fewer than {grid}x{grid} patches of {settings.patch_size} px")
+        if resize_to is not None and resize_to < crop:
+            raise ScemosError(f"resize_to {resize_to} px is smaller than the {crop} px crop")
         self.module, self.params, self.name, self.pretrained, self.path = module, params, name, pretrained, path
         self.crop, self.resize_to, self.grid, self.batch_size = crop, resize_to or crop, grid, batch_size
         self.dim = settings.hidden_size
@@ -86,8 +88,8 @@ class ImageEncoder:
             raise ScemosError(f"image encoder expects uint8 images of shape (B, H, W, 3), got {images.shape}")
         if images.dtype != np.uint8:
             raise ScemosError(f"image encoder expects uint8 images, got dtype {images.dtype}")
-        if min(resized_shape(images.shape[1], images.shape[2], self.resize_to)) < self.crop:
-            raise ScemosError(f"images of {images.shape[1]}x{images.shape[2]} px are too small for a {self.crop} px crop")
+        if images.shape[1] < 1 or images.shape[2] < 1:
+            raise ScemosError(f"image encoder got empty images of shape {images.shape}")
         count = len(images)
         out = np.zeros((count, self.grid * self.grid, self.dim), np.float32)
         starts = range(0, count, self.batch_size)

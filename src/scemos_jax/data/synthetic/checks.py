@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scemos_jax.body.capsules import CAPSULE_NAMES, capsule_clearance, penetration_depth
+from scemos_jax.body.capsules import CAPSULE_NAMES, capsule_clearance
 from scemos_jax.skeleton import FOOT_JOINTS, PARENTS
 
 MAX_FOOT_SLIDE = 0.01         # m/s, mean horizontal speed of feet in contact
@@ -67,7 +67,8 @@ def check_sequence(joints, fps: float, sdf_fn, surface_height, rest_heights, sea
     slide = foot_slide(j, fps, foot_contacts(j, surface_height, rest_heights))
     if slide >= MAX_FOOT_SLIDE:
         problems.append(f"feet slide at {slide * 100:.2f} cm/s in contact (limit {MAX_FOOT_SLIDE * 100:.0f} cm/s)")
-    depth = penetration_depth(j, sdf_fn)
+    clearance = capsule_clearance(j, sdf_fn)                      # (T, C), computed once
+    depth = np.maximum(-clearance.min(axis=1), 0.0)
     if depth.max() > PENETRATION_TOL:
         t = int(np.argmax(depth))
         problems.append(f"capsules penetrate the scene by {depth.max() * 100:.2f} cm at frame {t}")
@@ -78,7 +79,7 @@ def check_sequence(joints, fps: float, sdf_fn, surface_height, rest_heights, sea
     if inside < 0:
         problems.append(f"a joint is inside a solid by {-inside * 100:.2f} cm")
     for start, end, _ in seated:
-        clear = capsule_clearance(j[start:end], sdf_fn)[:, list(_SEAT_CAPSULES)].min(axis=1)
+        clear = clearance[start:end][:, list(_SEAT_CAPSULES)].min(axis=1)
         if len(clear) and clear.max() > SEAT_CONTACT:
             problems.append(f"no seat contact in frames {start}..{end} (gap {clear.max() * 100:.1f} cm)")
     return problems

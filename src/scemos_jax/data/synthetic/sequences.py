@@ -13,6 +13,7 @@ from scemos_jax.data.synthetic.character import FPS, Character, draw_character
 from scemos_jax.data.synthetic.checks import check_sequence
 from scemos_jax.data.synthetic.locomotion import animate_steps, feet_of, turn_steps
 from scemos_jax.data.synthetic.motion_curves import nearest_angle
+from scemos_jax.data.synthetic.motion_sdf import CulledSdf
 from scemos_jax.data.synthetic.motion_rig import RigParams, pose_joints, standing_params
 from scemos_jax.data.synthetic.paths import NoPath, path_steps, plan_path
 from scemos_jax.data.synthetic.texts import instruction
@@ -248,7 +249,8 @@ def make_sequence(room, rng: np.random.Generator, fps: float = FPS, max_seconds:
     params = RigParams.concat(b.parts)
     joints = pose_joints(char, params)
     rest = np.array([char.ankle_height, char.toe_height, char.ankle_height, char.toe_height])
-    problems = check_sequence(joints.astype(np.float32), fps, room.sdf, room.surface_height, rest, b.seated)
+    problems = check_sequence(joints.astype(np.float32), fps, CulledSdf(room.boxes), room.surface_height, rest,
+                              b.seated)
     if problems:
         raise Rejected("; ".join(problems))
     return Sequence(joints.astype(np.float32), fps, b.annotations, char.height, done)
