@@ -33,6 +33,8 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.data = ml_collections.ConfigDict()
     c.data.root = ""  # dataset folder (DESIGN §4); set with --config.data.root=DATA
     c.data.split = "train"
+    c.data.cache_dir = ""  # derived-data cache; "" means DATA/cache
+    c.data.window_stride = 4  # model frames between training-window starts (one token)
     c.data.fps = 10
     c.data.window = 80  # model frames per training window
     c.data.tokens_per_window = 20

@@ -117,6 +117,7 @@ def test_bert_padding_does_not_leak(bert_checkpoint, inputs):
     module, params = bert.load(folder)
     other = ids.copy()
     other[~mask] = 57
-    a = np.asarray(module.apply({"params": params}, ids, mask))
-    b = np.asarray(module.apply({"params": params}, other, mask))
+    apply = jax.jit(module.apply)
+    a = np.asarray(apply({"params": params}, ids, mask))
+    b = np.asarray(apply({"params": params}, other, mask))
     np.testing.assert_allclose(a[mask], b[mask], atol=1e-6)

@@ -104,7 +104,7 @@ def test_ik_with_varying_bone_lengths_keeps_directions():
     joints = random_motion(rng, 60, noise=0.005)
     offsets = K.bone_offsets(joints)
     rec = K.forward_kinematics(*K.inverse_kinematics(joints, offsets), offsets)
-    np.testing.assert_allclose(K.bone_lengths(rec), np.broadcast_to(K.bone_lengths(offsets[None])[0], (60, 22)), atol=1e-12)
+    np.testing.assert_allclose(K.bone_lengths(rec), np.broadcast_to(np.linalg.norm(offsets, axis=-1), (60, 22)), atol=1e-12)
     for j, parent in enumerate(S.PARENTS):
         if parent <= 0 or len(S.CHILDREN[parent]) != 1:
             continue  # bones leaving the two branching joints fit a plane, not a direction

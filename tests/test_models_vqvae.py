@@ -13,7 +13,7 @@ from scemos_jax.models.losses import vqvae_loss
 from scemos_jax.models.vqvae import MotionVQVAE
 
 B, T, N, G = 2, 80, 20, 16
-TINY = dict(width=32, code_dim=16, codebook_size=64, scene_grid=G, scene_voxel_widths=(4, 8), scene_cell_dim=16,
+TINY = dict(width=32, code_dim=16, codebook_size=64, depth=2, scene_grid=G, scene_voxel_widths=(4,), scene_cell_dim=16,
             scene_cell_patch=2)
 
 
@@ -33,7 +33,7 @@ def motion():
 def built(repr_="heightmap", fusion="concat", causal=True):
     model = MotionVQVAE(**TINY, scene_repr=repr_, scene_fusion=fusion, causal=causal)
     x = jnp.zeros((B, T, 263))
-    variables = model.init(jax.random.key(1), x, scene_for(repr_, jax.random.key(2)))
+    variables = jax.jit(model.init)(jax.random.key(1), x, scene_for(repr_, jax.random.key(2)))
     decode = jax.jit(lambda v, c, s: model.apply(v, c, s, method=MotionVQVAE.decode))
     return model, variables, decode
 
@@ -42,17 +42,23 @@ def built(repr_="heightmap", fusion="concat", causal=True):
                                           ("heightmap", "cross_attention"), ("voxel", "concat"),
                                           ("voxel", "cross_attention"), ("none", "concat")])
 def test_shapes_dtypes_and_codes(motion, repr_, fusion):
-    model, variables, _ = built(repr_, fusion)
-    assert set(variables) == {"params", "codebook"}
+    model = MotionVQVAE(**TINY, scene_repr=repr_, scene_fusion=fusion)
     scene = scene_for(repr_, jax.random.key(3))
-    recon, aux = model.apply(variables, motion, scene)
+
+    @jax.jit
+    def run(x, s):  # one compilation for init, forward, encode and decode
+        v = model.init(jax.random.key(1), x, s)
+        recon, aux = model.apply(v, x, s)
+        codes, zq = model.apply(v, x, method=MotionVQVAE.encode)
+        return v, recon, aux, codes, zq, model.apply(v, codes, s, method=MotionVQVAE.decode)
+
+    variables, recon, aux, codes, zq, from_codes = run(motion, scene)
+    assert set(variables) == {"params", "codebook"}
     assert recon.shape == (B, T, 263) and recon.dtype == jnp.float32
     assert aux["codes"].shape == (B, N) and aux["codes"].dtype == jnp.int32
     assert np.isfinite(np.asarray(recon)).all()
-    codes, zq = model.apply(variables, motion, method=MotionVQVAE.encode)
     np.testing.assert_array_equal(np.asarray(codes), np.asarray(aux["codes"]))
     assert zq.shape == (B, N, 16)
-    from_codes = model.apply(variables, codes, scene, method=MotionVQVAE.decode)
     np.testing.assert_allclose(np.asarray(from_codes), np.asarray(recon), rtol=1e-5, atol=1e-5)
 
 
@@ -130,20 +136,22 @@ def test_vqvae_loss_falls_with_adam(motion):
         losses.append(float(m["loss"]))
     assert np.isfinite(losses).all()
     assert losses[-1] < 0.7 * losses[0], losses
-    assert not np.allclose(np.asarray(codebook["codebook"]), np.asarray(variables["codebook"]["codebook"]))
-    loss_eval, (m_eval, cb_eval) = vqvae_loss(model, {"params": params, "codebook": codebook}, batch,
+    assert not np.allclose(np.asarray(codebook["quantizer"]["codebook"]),
+                           np.asarray(variables["codebook"]["quantizer"]["codebook"]))
+    loss_eval, (m_eval, cb_eval) = jax.jit(vqvae_loss, static_argnums=(0, 4))(model, {"params": params, "codebook": codebook}, batch,
                                               jax.random.key(0), False)
-    assert cb_eval is codebook and np.isfinite(float(loss_eval))
+    jax.tree.map(np.testing.assert_array_equal, cb_eval, codebook)  # evaluation leaves the codebook alone
+    assert np.isfinite(float(loss_eval))
     assert {"rec", "vel", "commit", "perplexity", "usage", "rec_root_yaw_vel"} <= set(m_eval)
 
 
 def test_paper_sized_vqvae_builds_and_runs_at_batch_2(motion):
     model = MotionVQVAE()  # width 512, K 1024, D 512, grid 32, concat, causal decoder
     maps = jnp.zeros((B, N, 32, 32))
-    variables = jax.jit(model.init)(jax.random.key(0), motion, maps)
-    n_params = sum(p.size for p in jax.tree.leaves(variables["params"]))
+    shapes = jax.eval_shape(model.init, jax.random.key(0), motion, maps)
+    n_params = sum(p.size for p in jax.tree.leaves(shapes["params"]))
     print(f"paper VQ-VAE parameters: {n_params:,}")
-    assert variables["codebook"]["codebook"].shape == (1024, 512)
-    recon, aux = jax.jit(model.apply)(variables, motion, maps)
+    assert shapes["codebook"]["quantizer"]["codebook"].shape == (1024, 512)
+    recon, aux = jax.jit(lambda x, s: model.apply(model.init(jax.random.key(0), x, s), x, s))(motion, maps)
     assert recon.shape == (B, T, 263) and np.isfinite(np.asarray(recon)).all()
     assert 15e6 < n_params < 40e6

@@ -31,6 +31,18 @@ def _check_joints(name, a, last=(NUM_JOINTS, 3)):
         raise ValueError(f"{name}: expected shape (..., {', '.join(map(str, last))}), got {tuple(a.shape)}")
 
 
+def _depths():
+    depth = np.zeros(NUM_JOINTS, np.int64)
+    for j in range(1, NUM_JOINTS):
+        depth[j] = depth[PARENTS[j]] + 1
+    return depth
+
+
+_DEPTH = _depths()
+# Joints grouped by depth in the tree: one batched step per level keeps the jitted graph small.
+_LEVELS = tuple(tuple(int(j) for j in np.nonzero(_DEPTH == d)[0]) for d in range(1, int(_DEPTH.max()) + 1))
+
+
 def forward_kinematics_full(local_rots, root_pos, offsets):
     """World joint positions (..., 22, 3) and world rotations (..., 22, 3, 3).
 
@@ -41,13 +53,20 @@ def forward_kinematics_full(local_rots, root_pos, offsets):
     local_rots, root_pos, offsets = (xp.asarray(a) for a in (local_rots, root_pos, offsets))
     _check_joints("forward_kinematics local_rots", local_rots, (NUM_JOINTS, 3, 3))
     _check_joints("forward_kinematics offsets", offsets)
-    world_rot = [local_rots[..., 0, :, :]]
-    pos = [root_pos + xp.zeros_like(local_rots[..., 0, :, 0])]
-    for j in range(1, NUM_JOINTS):
-        p = int(PARENTS[j])
-        pos.append(pos[p] + (world_rot[p] @ offsets[..., j, :, None])[..., 0])
-        world_rot.append(world_rot[p] @ local_rots[..., j, :, :])
-    return xp.stack(pos, axis=-2), xp.stack(world_rot, axis=-3)
+    pos = [None] * NUM_JOINTS
+    rot = [None] * NUM_JOINTS
+    rot[0] = local_rots[..., 0, :, :]
+    pos[0] = root_pos + xp.zeros_like(local_rots[..., 0, :, 0])
+    for level in _LEVELS:
+        idx = list(level)
+        parents = [int(PARENTS[j]) for j in level]
+        parent_rot = xp.stack([rot[p] for p in parents], axis=-3)
+        parent_pos = xp.stack([pos[p] for p in parents], axis=-2)
+        level_pos = parent_pos + R.matvec(parent_rot, offsets[..., idx, :])
+        level_rot = R.matmul(parent_rot, local_rots[..., idx, :, :])
+        for k, j in enumerate(level):
+            pos[j], rot[j] = level_pos[..., k, :], level_rot[..., k, :, :]
+    return xp.stack(pos, axis=-2), xp.stack(rot, axis=-3)
 
 
 def forward_kinematics(local_rots, root_pos, offsets):
@@ -98,32 +117,32 @@ def inverse_kinematics(joints, offsets):
     eye = xp.eye(3, dtype=joints.dtype) + xp.zeros_like(joints[..., 0, :, None])
     world = [None] * NUM_JOINTS
     local = [eye] * NUM_JOINTS
-
     left, right = _ROOT_ACROSS
     # Hip offsets are relative to the pelvis, so their difference is the rest across vector.
     rest_root = R.frame_from_two_vectors(offsets[..., left, :] - offsets[..., right, :], offsets[..., _ROOT_UP, :])
     seen_root = R.frame_from_two_vectors(joints[..., left, :] - joints[..., right, :],
                                          joints[..., _ROOT_UP, :] - joints[..., 0, :])
-    world[0] = seen_root @ xp.swapaxes(rest_root, -1, -2)
-    local[0] = world[0]
-    for j in range(1, NUM_JOINTS):
-        parent_rot = world[int(PARENTS[j])]
-        kids = CHILDREN[j]
-        if not kids:
-            world[j] = parent_rot
+    world[0] = local[0] = R.matmul(seen_root, R.transpose(rest_root))
+    for level in _LEVELS:
+        for j in level:
+            if not CHILDREN[j]:
+                world[j] = world[int(PARENTS[j])]  # leaves: identity local rotation
+        if _SPINE3 in level:
+            a, b = _SPINE3_ACROSS
+            # Rest frame relative to spine3 itself: offsets of the collars and the neck from joint 9.
+            rest = R.frame_from_two_vectors(offsets[..., a, :] - offsets[..., b, :], offsets[..., _SPINE3_UP, :])
+            seen = R.frame_from_two_vectors(joints[..., a, :] - joints[..., b, :],
+                                            joints[..., _SPINE3_UP, :] - joints[..., _SPINE3, :])
+            world[_SPINE3] = R.matmul(seen, R.transpose(rest))
+            local[_SPINE3] = R.matmul(R.transpose(world[int(PARENTS[_SPINE3])]), world[_SPINE3])
+        swing = [j for j in level if len(CHILDREN[j]) == 1]
+        if not swing:
             continue
-        if j == _SPINE3:
-            left, right = _SPINE3_ACROSS
-            # Rest frame is relative to spine3 itself: offsets of the collars/neck from joint 9.
-            rest = R.frame_from_two_vectors(offsets[..., left, :] - offsets[..., right, :],
-                                            offsets[..., _SPINE3_UP, :])
-            seen = R.frame_from_two_vectors(joints[..., left, :] - joints[..., right, :],
-                                            joints[..., _SPINE3_UP, :] - joints[..., j, :])
-            world[j] = seen @ xp.swapaxes(rest, -1, -2)
-            local[j] = xp.swapaxes(parent_rot, -1, -2) @ world[j]
-            continue
-        c = kids[0]
-        bone_in_parent = (xp.swapaxes(parent_rot, -1, -2) @ (joints[..., c, :] - joints[..., j, :])[..., None])[..., 0]
-        local[j] = R.matrix_between(offsets[..., c, :], bone_in_parent)
-        world[j] = parent_rot @ local[j]
+        kids = [CHILDREN[j][0] for j in swing]
+        parent_rot = xp.stack([world[int(PARENTS[j])] for j in swing], axis=-3)
+        bone_in_parent = R.matvec(R.transpose(parent_rot), joints[..., kids, :] - joints[..., swing, :])
+        level_local = R.matrix_between(offsets[..., kids, :], bone_in_parent)
+        level_world = R.matmul(parent_rot, level_local)
+        for k, j in enumerate(swing):
+            local[j], world[j] = level_local[..., k, :, :], level_world[..., k, :, :]
     return xp.stack(local, axis=-3), joints[..., 0, :]

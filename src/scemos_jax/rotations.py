@@ -36,6 +36,28 @@ def _asarray(xp, x):
     return x if xp is jnp else np.asarray(x, dtype=np.result_type(np.asarray(x).dtype, np.float32))
 
 
+def matmul(a, b):
+    """a @ b for stacks of small matrices (..., n, k) x (..., k, m); elementwise under jax (XLA fuses
+    it, where a dot per 3x3 product would compile and run slowly on CPU)."""
+    xp = array_namespace(a, b)
+    if xp is np:
+        return np.matmul(a, b)
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
+def matvec(m, v):
+    """m @ v for (..., n, k) x (..., k) -> (..., n)."""
+    xp = array_namespace(m, v)
+    if xp is np:
+        return np.matmul(m, np.asarray(v)[..., None])[..., 0]
+    return jnp.sum(m * v[..., None, :], axis=-1)
+
+
+def transpose(m):
+    """Swap the last two axes (inverse of a rotation matrix)."""
+    return array_namespace(m).swapaxes(m, -1, -2)
+
+
 def _dot(a, b, xp):
     return xp.sum(a * b, axis=-1, keepdims=True)
 
@@ -239,8 +261,24 @@ def quat_between(u, v):
 
 
 def matrix_between(u, v):
-    """Matrix form of `quat_between`. (..., 3) x (..., 3) -> (..., 3, 3)."""
-    return quat_to_matrix(quat_between(u, v))
+    """Matrix form of `quat_between` (..., 3, 3), by Rodrigues' formula (fewer ops than via quaternions).
+
+    R = c·I + [w]x + w wᵀ/(1 + c) with w = u × v, c = u·v; antiparallel: R = 2 p pᵀ - I, p ⟂ u.
+    """
+    xp = array_namespace(u, v)
+    u, v = normalize(_asarray(xp, u)), normalize(_asarray(xp, v))
+    c = xp.sum(u * v, axis=-1)[..., None, None]
+    w = _cross(u, v, xp)
+    wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
+    zero = xp.zeros_like(wx)
+    skew = xp.stack([xp.stack([zero, -wz, wy], -1), xp.stack([wz, zero, -wx], -1),
+                     xp.stack([-wy, wx, zero], -1)], -2)
+    opposite = (1.0 + c) < 1e-6
+    eye = xp.eye(3, dtype=u.dtype)
+    near = c * eye + skew + w[..., :, None] * w[..., None, :] / xp.where(opposite, 1.0, 1.0 + c)
+    p = any_perpendicular(u)
+    flip = 2.0 * p[..., :, None] * p[..., None, :] - eye
+    return xp.where(opposite, flip, near)
 
 
 def frame_from_two_vectors(a, b):

@@ -113,5 +113,21 @@ def random_image_encoder(settings: dinov2.Dinov2Settings, seed: int = 0, **kwarg
     """An untrained DINOv2 (benchmarks and tests only: its features carry almost no layout)."""
     module = dinov2.Dinov2Encoder(settings)
     image = jnp.zeros((1, settings.image_size, settings.image_size, settings.num_channels), jnp.float32)
-    params = module.init(jax.random.PRNGKey(seed), image)["params"]
-    return ImageEncoder(module, params, f"random-dinov2-d{settings.hidden_size}", False, None, **kwargs)
+    shapes = jax.eval_shape(lambda: module.init(jax.random.PRNGKey(0), image))["params"]
+    return ImageEncoder(module, random_params(shapes, seed), f"random-dinov2-d{settings.hidden_size}", False, None, **kwargs)
+
+
+def random_params(shapes, seed: int):
+    """HF-style initial values from numpy (compiling flax's init costs seconds): N(0, 0.02) weights,
+    zero biases, unit norm and layer scales. Deterministic given `seed`."""
+    rng = np.random.default_rng(seed)
+
+    def fill(path, leaf):
+        name = str(getattr(path[-1], "key", path[-1]))
+        if name == "bias":
+            return jnp.zeros(leaf.shape, jnp.float32)
+        if name == "scale" or name.startswith("layer_scale"):
+            return jnp.ones(leaf.shape, jnp.float32)
+        return jnp.asarray(rng.normal(0.0, 0.02, leaf.shape).astype(np.float32))
+
+    return jax.tree_util.tree_map_with_path(fill, shapes)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import importlib.util
 from typing import Any, Callable, Mapping
 
 import jax
@@ -59,6 +60,16 @@ def get_task(config: ml_collections.ConfigDict, data: DataFn | None = None) -> T
     return dataclasses.replace(task, make_data=data) if data is not None else task
 
 
+PIPELINE_MODULE = "scemos_jax.data.pipeline"
+
+
+def require_pipeline() -> None:
+    """Raise ScemosError when the dataset pipeline module is not part of this build."""
+    if importlib.util.find_spec(PIPELINE_MODULE) is None:
+        raise ScemosError(f"the training data pipeline ({PIPELINE_MODULE}) is not available in this build; "
+                          "`scemos train` cannot read a dataset yet")
+
+
 def pipeline_data(task_name: str) -> DataFn:
     """The real training stream, from `scemos_jax.data.pipeline.make_train_iterator`.
 
@@ -67,11 +78,8 @@ def pipeline_data(task_name: str) -> DataFn:
     """
 
     def make(config, local_batch: int, process_index: int, process_count: int):
-        try:
-            from scemos_jax.data import pipeline
-        except ModuleNotFoundError as exc:
-            raise ScemosError("the training data pipeline (scemos_jax.data.pipeline) is not available "
-                              f"in this build ({exc}); `scemos train` cannot read a dataset yet") from exc
+        require_pipeline()
+        pipeline = importlib.import_module(PIPELINE_MODULE)
         if not str(config.data.get("root", "")):
             raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
         return pipeline.make_train_iterator(config, task_name, local_batch, process_index, process_count)

@@ -188,18 +188,20 @@ def solve_lying(char: Character, bed: dict, spot_side: int) -> tuple[RigParams, 
     return probe, c + hd * shift
 
 
-def lie_down(char: Character, state: RigParams, lying: RigParams, fps: float, seconds: float = 2.8) -> RigParams:
+def lie_down(char: Character, state: RigParams, lying: RigParams, fps: float, seconds: float = 3.2) -> RigParams:
     """From sitting on the bed's side to lying along it: turn, lean back, swing the legs up."""
     s = ramp(frames(seconds, fps))
     target = lying.frame(0)
     target.yaw = np.array([nearest_angle(float(lying.yaw[0]), float(state.yaw[-1]))])
     target.foot_yaw = np.full((1, 2), float(target.yaw[0]))
-    p = blend(state, target, s, {"pitch": (0.15, 0.95), "yaw": (0.1, 0.8), "pelvis": (0.0, 0.9),
-                                 "foot_yaw": (0.15, 0.8), "foot_pitch": (0.5, 1.0)})
+    # Lift the legs first (thighs rise off the edge), then turn onto the bed and lie back.
+    p = blend(state, target, s, {"pitch": (0.35, 0.95), "yaw": (0.3, 0.85), "pelvis": (0.3, 0.9),
+                                 "foot_yaw": (0.3, 0.85), "foot_pitch": (0.5, 1.0), "lean": (0.3, 0.9)})
+    p.pelvis[:, 1] += 0.08 * np.sin(np.pi * window(s, 0.2, 0.95))   # weight comes off the edge while turning
     a, b = state.ankle[-1], target.ankle[-1]
     lift = max(a[0, 1], a[1, 1], b[0, 1], b[1, 1]) + 0.15
-    hz = min_jerk(window(s, 0.15, 0.8))
-    up = min_jerk(window(s, 0.0, 0.45))
+    hz = min_jerk(window(s, 0.3, 0.85))
+    up = min_jerk(window(s, 0.0, 0.3))
     down = min_jerk(window(s, 0.75, 1.0))
     for side in range(2):
         y = a[side, 1] + (lift - a[side, 1]) * up

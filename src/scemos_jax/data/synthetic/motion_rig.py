@@ -122,7 +122,7 @@ def pose_joints(char: Character, p: RigParams) -> np.ndarray:
     for side, (hip, knee, ankle, toe) in enumerate(((1, 4, 7, 10), (2, 5, 8, 11))):
         sign = mirror if side else 1.0
         J[:, hip] = p.pelvis + _apply(Rp, o["hip"] * sign)
-        pole = _apply(Rp, np.array([0.0, 0.0, 1.0]))
+        pole = _apply(Rp, np.array([0.0, 0.4, 1.0]))   # knees bend forward, and up when the leg is level
         J[:, knee], J[:, ankle] = two_bone_ik(J[:, hip], p.ankle[:, side], pole, char.thigh, char.shin)
         Rf = body_frame(p.foot_yaw[:, side], p.foot_pitch[:, side])
         J[:, toe] = J[:, ankle] + _apply(Rf, o["toe"] * sign)

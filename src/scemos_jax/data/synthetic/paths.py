@@ -129,10 +129,11 @@ def path_steps(char: Character, path: np.ndarray, feet: list[dict], surface_heig
 
     surface_height maps (N, 2) x, z to (N,) surface y (the ground under each footstep).
     """
+    path = path[np.r_[True, np.linalg.norm(np.diff(path, axis=0), axis=1) > 1e-9]]   # no repeated points
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     total = float(s[-1])
-    if total < 0.05:
+    if total < 0.05 or len(path) < 2:
         return []
     tang = np.gradient(path, s, axis=0)
     yaw_at = np.arctan2(tang[:, 0], tang[:, 1])

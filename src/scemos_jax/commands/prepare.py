@@ -1,0 +1,34 @@
+"""`scemos prepare --config CFG [--config.data.root=DATA]`: fill the feature cache a config reads."""
+
+from __future__ import annotations
+
+NAME = "prepare"
+HELP = "fill the feature cache beside the dataset (motion features, statistics, texts, BEVs)"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--config", required=True, help="experiments/FILE.py[:variant]")
+    parser.add_argument("--parts", default=None,
+                        help="comma-separated parts (motion,heightmap,text,bev,bevfeat); default: what the "
+                             "config's task reads")
+    parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    from scemos_jax import configs
+    from scemos_jax.data import cache
+    from scemos_jax.data.prepare import prepare
+    from scemos_jax.errors import ScemosError
+
+    config = configs.load_config(args.config, getattr(args, "config_overrides", []))
+    if not str(config.data.get("root", "")):
+        raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
+    parts = [p.strip() for p in args.parts.split(",")] if args.parts else None
+    unknown = [p for p in parts or [] if p not in cache.PARTS]
+    if unknown:
+        raise ScemosError(f"unknown cache part(s) {', '.join(unknown)}; choose from {', '.join(cache.PARTS)}")
+    done = prepare(config, parts, args.workers, progress=not args.no_progress, log=print)
+    if all(v == "up to date" for v in done.values()):
+        print("nothing to do: the cache is up to date")
+    return 0

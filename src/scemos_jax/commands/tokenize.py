@@ -1,0 +1,21 @@
+"""`scemos tokenize --workdir W`: store a trained tokenizer's codes and reconstructions of every sequence."""
+
+from __future__ import annotations
+
+NAME = "tokenize"
+HELP = "encode every sequence with the tokenizer trained in WORKDIR (codes + reconstructions, under W/tokens/)"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--workdir", required=True, help="a trained VQ-VAE workdir")
+    parser.add_argument("--batch", type=int, default=16, help="windows per encoder call")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    from scemos_jax.data.tokenizer_run import tokenize_workdir
+
+    out, built = tokenize_workdir(args.workdir, getattr(args, "config_overrides", []), args.batch,
+                                  progress=not args.no_progress)
+    print(f"tokens {'written to' if built else 'up to date in'} {out}")
+    return 0

@@ -1,0 +1,30 @@
+"""`scemos train --config experiments/vqvae.py:tiny --workdir W [--config.x=y ...]`: train one model."""
+
+from __future__ import annotations
+
+from scemos_jax.configs import load_config
+from scemos_jax.errors import ScemosError
+
+NAME = "train"
+HELP = "train one model (tokenizer, planner, refiner or evaluator) from a config; reruns resume"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--config", required=True, help="experiments/FILE.py[:variant], e.g. experiments/vqvae.py:tiny")
+    parser.add_argument("--workdir", required=True, help="folder for checkpoints, metrics.jsonl, events and plots")
+    parser.add_argument("--force", action="store_true",
+                        help="continue a workdir even though it was trained with a different config")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    from scemos_jax.train.loop import train
+    from scemos_jax.train.tasks import get_task, require_pipeline
+
+    config = load_config(args.config, args.config_overrides)
+    if not str(config.get("data", {}).get("root", "")):
+        raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
+    task = get_task(config)
+    require_pipeline()  # before the workdir is touched
+    train(config, args.workdir, task, force=args.force, progress=not args.no_progress)
+    return 0

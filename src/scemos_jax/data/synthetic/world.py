@@ -1,0 +1,94 @@
+"""`synthesize`: the whole procedural dataset (rooms + motions), computed in a process pool and
+written in scene order, so the same seed gives a byte-identical dataset whatever the worker count."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+
+import numpy as np
+from tqdm import tqdm
+
+from scemos_jax.data.synthetic.character import FPS
+from scemos_jax.data.synthetic.room import make_room
+from scemos_jax.data.synthetic.sequences import Rejected, make_sequence
+from scemos_jax.data.writer import DatasetWriter
+from scemos_jax.errors import ScemosError
+
+MOTIONS_VERSION = 1
+MAX_ATTEMPTS = 8          # tries per sequence before the slot is left empty
+
+
+def split_scenes(num_scenes: int, seed: int) -> list[str]:
+    """Split of each scene index, 70/10/20 train/val/test by a seeded permutation; with N >= 3
+    every split gets at least one scene."""
+    n_val = max(1, round(0.1 * num_scenes)) if num_scenes >= 3 else 0
+    n_test = max(1, round(0.2 * num_scenes)) if num_scenes >= 3 else 0
+    order = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED])).permutation(num_scenes)
+    out = ["train"] * num_scenes
+    for k, i in enumerate(order):
+        out[int(i)] = "val" if k < n_val else ("test" if k < n_val + n_test else "train")
+    return out
+
+
+def make_scene(task: tuple) -> dict:
+    """Worker: one room and its sequences from its own SeedSequence (plain arrays and dataclasses)."""
+    index, seq_seed, sequences_per_scene, max_seconds = task
+    scene_id = f"scene_{index:04d}"
+    room_ss, motion_ss = seq_seed.spawn(2)
+    room = make_room(np.random.default_rng(room_ss), scene_id)
+    out, rejected = [], 0
+    for k, ss in enumerate(motion_ss.spawn(sequences_per_scene)):
+        rng = np.random.default_rng(ss)
+        for _ in range(MAX_ATTEMPTS):
+            try:
+                seq = make_sequence(room, rng, fps=FPS, max_seconds=max_seconds)
+            except Rejected:
+                rejected += 1
+                continue
+            out.append({"id": f"{scene_id}_seq{k:02d}", "joints": seq.joints, "annotations": seq.annotations,
+                        "height": seq.height})
+            break
+    return {"scene_id": scene_id, "mesh": room.mesh, "objects": room.objects, "info": room.info,
+            "sequences": out, "rejected": rejected}
+
+
+def synthesize(out_dir: str, num_scenes: int = 100, seed: int = 0, sequences_per_scene: int = 4,
+               workers: int = 2, progress: bool = True, max_seconds: float = 40.0,
+               overwrite: bool = False) -> str:
+    """Write the procedural dataset to `out_dir` (docs/dataset_format.md) and return its path.
+
+    Scene i is made from np.random.SeedSequence(seed).spawn(num_scenes)[i]; workers only change
+    the speed, never the bytes.
+    """
+    if num_scenes < 1:
+        raise ScemosError(f"--scenes must be >= 1, got {num_scenes}")
+    if sequences_per_scene < 1:
+        raise ScemosError(f"--sequences-per-scene must be >= 1, got {sequences_per_scene}")
+    splits = split_scenes(num_scenes, seed)
+    tasks = [(i, ss, sequences_per_scene, max_seconds)
+             for i, ss in enumerate(np.random.SeedSequence(seed).spawn(num_scenes))]
+    info = {"generator": "scemos_jax.data.synthetic", "motions_version": MOTIONS_VERSION, "seed": seed,
+            "num_scenes": num_scenes, "sequences_per_scene": sequences_per_scene, "fps": FPS,
+            "max_seconds": max_seconds}
+    rejected = 0
+    with DatasetWriter(out_dir, name=f"synthetic-seed{seed}", source="synthetic", info=info,
+                       overwrite=overwrite) as w:
+        pool = None
+        if workers > 1:
+            # spawn: safe under `if __name__ == "__main__"` and with JAX threads in the parent.
+            pool = multiprocessing.get_context("spawn").Pool(min(workers, num_scenes))
+            results = pool.imap(make_scene, tasks, chunksize=1)
+        else:
+            results = map(make_scene, tasks)
+        try:
+            for i, r in enumerate(tqdm(results, total=num_scenes, desc="synth scenes", disable=not progress)):
+                w.add_scene(r["scene_id"], r["mesh"], r["objects"], splits[i], room=r["info"])
+                for s in r["sequences"]:
+                    w.add_sequence(s["id"], r["scene_id"], s["joints"], FPS, s["annotations"])
+                rejected += r["rejected"]
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+    return os.path.abspath(out_dir)

@@ -1,0 +1,211 @@
+"""`generate(...)`: text + scene -> world joints, for a batch of scenes at once.
+
+    from scemos_jax.generate import load_models, generate
+    models = load_models("runs/demo")
+    [motion] = generate(models, [scene], ["walk to the sofa and sit down"], frames=80, seed=0)
+    motion.joints  # (T, 22, 3) metres, world frame, at motion.fps
+
+Scenes are dataset `Scene`s, trimeshes or mesh paths. Each motion gets a list of chained
+instructions (all motions in one call the same number). Starts default to a free spot of each
+scene and the heading towards its free area. The loop is `loop.RecursiveLoop`; afterwards the
+refiner's root velocities replace the decoded ones and the features become world joints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from scemos_jax.errors import ScemosError
+from scemos_jax.generate.loop import RecursiveLoop
+from scemos_jax.generate.sampling import Sampling
+from scemos_jax.generate.sensing import BatchHeightMaps, BevRenderers
+from scemos_jax.generate.start import free_start
+from scemos_jax.motion import MotionOrigin, joints_from_features, with_trajectory
+
+SCENE_SOURCES = ("generated", "ground_truth")  # where each token's height map is read
+BEV_SEED = 0  # the seed the training cache renders BEVs with (data/cache.py)
+
+
+@dataclasses.dataclass
+class GeneratedMotion:
+    """One generated motion. joints: (T, 22, 3) float32 world metres at `fps` (model rate);
+    unrefined_joints: the same before the refiner replaced the root velocities; features: (T, 263)
+    SI-unit features of `joints`; tokens: (n,) codes; heightmaps: (n, g, g) the decoder's input per
+    token, sampled at map_poses (n, 3) (x, z, yaw); spans: (start, end) frames of each text;
+    start: (x, z) metres, yaw radians; timing: seconds (shared by the batch it was made in)."""
+
+    joints: np.ndarray
+    fps: float
+    scene_id: str
+    texts: list
+    seed: int
+    timing: dict
+    unrefined_joints: np.ndarray
+    features: np.ndarray
+    tokens: np.ndarray
+    heightmaps: np.ndarray
+    map_poses: np.ndarray
+    spans: list
+    start: np.ndarray
+    yaw: float
+
+
+_LOOPS: dict = {}  # (id(models), sampling, batch, bev_every, no_cache) -> RecursiveLoop: compile once
+
+
+def get_loop(models: Any, sampling: Sampling, batch: int, bev_every: int | None, no_cache: bool) -> RecursiveLoop:
+    key = (id(models), sampling, int(batch), bev_every, bool(no_cache))
+    if key not in _LOOPS:
+        _LOOPS.clear() if len(_LOOPS) > 8 else None
+        _LOOPS[key] = RecursiveLoop(models, sampling, batch, bev_every=bev_every, no_cache=no_cache)
+    return _LOOPS[key]
+
+
+def scene_id_of(scene: Any) -> str:
+    return str(getattr(scene, "id", None) or (scene if isinstance(scene, str) else "mesh"))
+
+
+def _instructions(texts: Any, b: int) -> list[list[str]]:
+    """Normalise `texts` to B lists of K strings (same K for all)."""
+    if isinstance(texts, str):
+        texts = [[texts]] * b
+    texts = [[t] if isinstance(t, str) else list(t) for t in texts]
+    if len(texts) == 1 and b > 1:
+        texts = texts * b
+    if len(texts) != b:
+        raise ScemosError(f"got {len(texts)} instruction lists for {b} scenes")
+    counts = {len(t) for t in texts}
+    if len(counts) != 1 or 0 in counts:
+        raise ScemosError(f"every motion needs the same, non-zero number of instructions, got {sorted(counts)}")
+    return texts
+
+
+def _refine(models: Any, features: list[np.ndarray], length: int) -> list[np.ndarray]:
+    """Normalised features per motion -> the same with the refiner's root velocities (SI units out)."""
+    mean, std = np.asarray(models.stats.mean, np.float64), np.asarray(models.stats.std, np.float64)
+    si = [f * std + mean for f in features]
+    if models.refiner is None:
+        return si
+    # One compiled shape: every motion edge-padded to the budget (the refiner is a conv net).
+    batch = np.stack([np.pad(f, ((0, length - len(f)), (0, 0)), mode="edge") if len(f) else
+                      np.zeros((length, f.shape[1])) for f in features]).astype(np.float32)
+    traj = np.asarray(_refiner_fn(models)(models.refiner_params, jnp.asarray(batch)), np.float64)
+    traj = traj * std[:3] + mean[:3]
+    return [with_trajectory(s, traj[i, :len(s), 0], traj[i, :len(s), 1:3]) for i, s in enumerate(si)]
+
+
+_REFINERS: dict = {}
+
+
+def _refiner_fn(models: Any):
+    if id(models) not in _REFINERS:
+        _REFINERS[id(models)] = jax.jit(lambda p, x: models.refiner.apply({"params": p}, x))
+    return _REFINERS[id(models)]
+
+
+def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None, yaws: Any = None, *,
+             frames: int = 80, cfg_scale: float | None = None, seed: int = 0, temperature: float | None = None,
+             top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
+             stop_at_end: bool = True, refine: bool = True, scene_source: str = "generated",
+             ground_truth_poses: Any = None, teacher_tokens: Any = None, no_cache: bool = False,
+             progress: bool = False) -> list[GeneratedMotion]:
+    """Generate one motion per scene (B = len(scenes)) in one batched loop.
+
+    texts: a string, a list of B strings, or B lists of chained instructions. starts: (B, 2) world
+    (x, z) metres or None (a free spot); yaws: (B,) radians or None. frames: the budget in model
+    frames (rounded up to whole tokens); a motion is shorter when its last instruction ends (END)
+    first, unless stop_at_end=False. cfg_scale / temperature / top_k default to the planner
+    config's `sampling` block. Ablations (evaluation only): scene_source="ground_truth" reads token
+    t's map at ground_truth_poses (B, n, 3) (x, z, yaw) instead of the generated root;
+    teacher_tokens (B, n) replaces the planner's samples; refine=False keeps the decoded root.
+    """
+    t_all = time.perf_counter()
+    scenes = list(scenes)
+    b = len(scenes)
+    if b == 0:
+        raise ScemosError("generate: no scenes")
+    if scene_source not in SCENE_SOURCES:
+        raise ScemosError(f"scene_source must be one of {SCENE_SOURCES}, got {scene_source!r}")
+    if scene_source == "ground_truth" and ground_truth_poses is None:
+        raise ScemosError("scene_source='ground_truth' needs ground_truth_poses (B, n_tokens, 3)")
+    if int(frames) < 1:
+        raise ScemosError(f"frames must be positive, got {frames}")
+    instr = _instructions(texts, b)
+    s = models.sampling
+    sampling = Sampling(temperature=float(s.get("temperature", 1.0) if temperature is None else temperature),
+                        top_k=int(s.get("top_k", 0) if top_k is None else top_k),
+                        cfg_scale=float(s.get("guidance_scale", 1.0) if cfg_scale is None else cfg_scale),
+                        greedy=bool(greedy))
+    fpt = int(models.vqvae.frames_per_token)
+    n_tokens = -(-int(frames) // fpt)
+    # Distinct scenes (by object identity) share one mesh tile, one BEV renderer.
+    distinct, scene_of = [], []
+    for sc in scenes:
+        for i, d in enumerate(distinct):
+            if d is sc:
+                scene_of.append(i)
+                break
+        else:
+            distinct.append(sc)
+            scene_of.append(len(distinct) - 1)
+    t0 = time.perf_counter()
+    start_xz = np.zeros((b, 2))
+    start_yaw = np.zeros(b)
+    found = {}
+    for i, sc in enumerate(scenes):
+        if starts is None or yaws is None:
+            if scene_of[i] not in found:
+                found[scene_of[i]] = free_start(sc, seed=seed, ceiling_cut=models.ceiling_cut)
+            xz, yaw = found[scene_of[i]]
+        start_xz[i] = xz if starts is None else np.asarray(starts, np.float64).reshape(b, 2)[i]
+        start_yaw[i] = yaw if yaws is None else np.asarray(yaws, np.float64).reshape(b)[i]
+    t_start = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    encoded = []
+    for k in range(len(instr[0])):
+        feats, mask = models.text_encoder.encode([instr[i][k] for i in range(b)], max_length=models.text_len)
+        encoded.append((np.asarray(feats, np.float32), np.asarray(mask, bool)))
+    t_text = time.perf_counter() - t0
+    uses_maps = models.vqvae.scene_repr != "none"
+    heights = (BatchHeightMaps(distinct, scene_of, models.grid, models.radius, models.ceiling_cut)
+               if uses_maps else None)
+    renderers = BevRenderers(distinct, models.bev_size, models.ceiling_cut)
+    encode_bev = None if models.image_encoder is None else models.image_encoder.encode
+    loop = get_loop(models, sampling, b, bev_every, no_cache)
+    try:
+        result = loop.run(texts=encoded, heights=heights,
+                          render_bev=lambda i, xz, yaw: renderers.render(scene_of[i], xz, yaw, seed=BEV_SEED),
+                          encode_bev=encode_bev, starts=start_xz, yaws=start_yaw, n_tokens=n_tokens, seed=seed,
+                          stop_at_end=stop_at_end,
+                          map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),
+                          forced_tokens=None if teacher_tokens is None else np.asarray(teacher_tokens, np.int32),
+                          progress=progress)
+    finally:
+        if heights is not None:
+            heights.close()
+    t0 = time.perf_counter()
+    unrefined = [f * np.asarray(models.stats.std, np.float64) + np.asarray(models.stats.mean, np.float64)
+                 for f in result.features]
+    refined = _refine(models, result.features, n_tokens * fpt) if refine else unrefined
+    t_refine = time.perf_counter() - t0
+    timing = {**result.timing, "text_s": t_text, "start_s": t_start, "refiner_s": t_refine}
+    out = []
+    for i in range(b):
+        if len(refined[i]) == 0:
+            raise ScemosError(f"motion {i} ({scene_id_of(scenes[i])}) ended before its first token")
+        origin = MotionOrigin(x=np.float64(start_xz[i, 0]), z=np.float64(start_xz[i, 1]), yaw=np.float64(start_yaw[i]))
+        joints = joints_from_features(refined[i], origin, models.fps)
+        raw = joints_from_features(unrefined[i], origin, models.fps)
+        out.append(GeneratedMotion(
+            joints=np.asarray(joints, np.float32), fps=float(models.fps), scene_id=scene_id_of(scenes[i]),
+            texts=list(instr[i]), seed=int(seed), timing=timing, unrefined_joints=np.asarray(raw, np.float32),
+            features=np.asarray(refined[i], np.float32), tokens=result.tokens[i], heightmaps=result.maps[i],
+            map_poses=result.map_poses[i], spans=result.spans[i], start=start_xz[i].copy(), yaw=float(start_yaw[i])))
+    timing["total_s"] = time.perf_counter() - t_all
+    return out

@@ -1,0 +1,187 @@
+"""Load the three trained models of one pipeline workdir for generation.
+
+Layout read (the pipeline writes it; each subfolder is a `scemos train` workdir with `config.json`
+and orbax checkpoints under `checkpoints/<step>`):
+
+    W/tokenizer/   the motion VQ-VAE        (config.task == "vqvae")
+    W/planner/     the motion planner       (config.task == "planner")
+    W/refiner/     the trajectory refiner   (config.task == "refiner"; optional, see `require_refiner`)
+    W/stats.npz    normalisation statistics of the training split (motion.save_stats)
+
+Only the newest checkpoint that reads back intact (its SHA-256 digest matches) is used; every
+problem is a DataError naming the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Any
+
+import jax
+import numpy as np
+
+from scemos_jax import configs
+from scemos_jax.errors import DataError, ScemosError
+from scemos_jax.motion.normalize import NormStats, load_stats
+
+TOKENIZER, PLANNER, REFINER, STATS = "tokenizer", "planner", "refiner", "stats.npz"
+EXPECTED_TASK = {TOKENIZER: "vqvae", PLANNER: "planner", REFINER: "refiner"}
+
+
+@dataclasses.dataclass
+class Models:
+    """Everything generation needs. Variables are plain pytrees; the encoders are host objects.
+
+    vqvae_vars: {"params", "codebook"}; planner_params, refiner_params: param trees (refiner may be
+    None: no refinement). text_encoder: `.encode(texts, max_length) -> (B, L, D), (B, L)`;
+    image_encoder: `.encode(uint8 (B, S, S, 3)) -> (B, 49, D)` when the planner takes features, None
+    when it has its own BEV CNN. fps: model frame rate; grid, radius, ceiling_cut: height maps;
+    window_tokens: decoder window; context_tokens: planner context length; bev_every: tokens
+    between BEV re-captures; sampling: the planner config's defaults.
+    """
+
+    vqvae: Any
+    vqvae_vars: Any
+    planner: Any
+    planner_params: Any
+    refiner: Any
+    refiner_params: Any
+    stats: NormStats
+    text_encoder: Any
+    image_encoder: Any = None
+    fps: float = 10.0
+    grid: int = 32
+    radius: float = 0.6
+    ceiling_cut: float = 2.0
+    text_len: int = 32
+    bev_size: int = 224
+    window_tokens: int = 20
+    context_tokens: int = 19
+    bev_every: int = 20
+    sampling: dict = dataclasses.field(default_factory=lambda: {"guidance_scale": 1.0, "temperature": 1.0,
+                                                                  "top_k": 0})
+    encoders: dict = dataclasses.field(default_factory=dict)
+    workdir: str = ""
+
+    @property
+    def codebook_size(self) -> int:
+        return int(self.planner.codebook_size)
+
+
+def _sample_batch(spec) -> dict:
+    return {k: np.zeros((1,) + tuple(e[0]), np.dtype(e[1])) for k, e in spec.items()}
+
+
+def restore_variables(train_workdir: str | pathlib.Path, expected_task: str | None = None) -> tuple[Any, dict]:
+    """(config, variables {"params", ...}) of the newest intact checkpoint of a train workdir."""
+    import orbax.checkpoint as ocp
+
+    from scemos_jax.train.checkpoint import state_digest
+    from scemos_jax.train.optim import make_optimizer
+    from scemos_jax.train.state import TrainState, create_state
+    from scemos_jax.train.tasks import get_task
+
+    workdir = pathlib.Path(train_workdir).resolve()
+    if not (workdir / configs.CONFIG_FILENAME).is_file():
+        raise DataError(f"{workdir / configs.CONFIG_FILENAME}: missing (not a trained workdir)")
+    config = configs.config_from_workdir(workdir)
+    if expected_task and config.get("task") != expected_task:
+        raise DataError(f"{workdir}: config.task is {config.get('task')!r}, expected {expected_task!r}")
+    ckpt_dir = workdir / "checkpoints"
+    steps = sorted(int(p.name) for p in ckpt_dir.iterdir() if p.name.isdigit()) if ckpt_dir.is_dir() else []
+    if not steps:
+        raise DataError(f"{ckpt_dir}: no checkpoints (train this model first)")
+    task = get_task(config)
+    tx = make_optimizer(config.optimizer, int(config.total_steps))
+    batch = _sample_batch(task.batch_spec)
+    abstract = jax.eval_shape(lambda: create_state(task.init_variables(jax.random.PRNGKey(0), batch), tx, 0))
+    manager = ocp.CheckpointManager(ckpt_dir, item_names=("state", "data", "meta"),
+                                    options=ocp.CheckpointManagerOptions(create=False, read_only=True))
+    problems = []
+    try:
+        for step in reversed(steps):
+            try:
+                out = manager.restore(step, args=ocp.args.Composite(
+                    state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
+                state: TrainState = out["state"]
+                if state_digest(state) != out["meta"]["digest"]:
+                    raise ValueError("state digest mismatch (garbled bytes)")
+                return config, {"params": state.params, **state.extra}
+            except Exception as exc:  # any read failure: try the previous checkpoint
+                problems.append(f"step {step}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+    finally:
+        manager.close()
+    raise DataError(f"{ckpt_dir}: no checkpoint reads back intact ({'; '.join(problems)})")
+
+
+def _text_encoder(config):
+    from scemos_jax.encoders.text import load_text_encoder
+
+    path = str(config.encoders.get("text_checkpoint", "") or "") or None
+    return load_text_encoder(str(config.encoders.text), path)
+
+
+def _image_encoder(config):
+    from scemos_jax.encoders.image import load_image_encoder
+
+    path = str(config.encoders.get("bev_checkpoint", "") or "")
+    if not path:
+        raise DataError("planner config: encoders.bev = 'dinov2' needs encoders.bev_checkpoint (a folder)")
+    return load_image_encoder(path)
+
+
+def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, text_encoder: Any = None) -> Models:
+    """The models of pipeline workdir W (layout above). `text_encoder` replaces the config's one."""
+    from scemos_jax.train import task_planner, task_vqvae
+    from scemos_jax.train.tasks import model_block
+    from scemos_jax.models.registry import build_refiner
+
+    root = pathlib.Path(workdir).resolve()
+    if not root.is_dir():
+        raise DataError(f"{root}: workdir not found")
+    wanted = [TOKENIZER, PLANNER] + ([REFINER] if require_refiner else [])
+    missing = [str(root / n) for n in wanted if not (root / n).is_dir()] + \
+        ([str(root / STATS)] if not (root / STATS).is_file() else [])
+    if missing:
+        raise DataError(f"{root}: not a complete pipeline workdir; missing {', '.join(missing)} "
+                        "(run `scemos pipeline` first)")
+    vq_cfg, vq_vars = restore_variables(root / TOKENIZER, EXPECTED_TASK[TOKENIZER])
+    pl_cfg, pl_vars = restore_variables(root / PLANNER, EXPECTED_TASK[PLANNER])
+    refiner = refiner_params = None
+    if (root / REFINER).is_dir():
+        rf_cfg, rf_vars = restore_variables(root / REFINER, EXPECTED_TASK[REFINER])
+        refiner, refiner_params = build_refiner(model_block(rf_cfg)), rf_vars["params"]
+    vqvae = task_vqvae.build_model(vq_cfg)
+    planner = task_planner.build_model(pl_cfg)
+    if int(planner.codebook_size) != int(vqvae.codebook_size):
+        raise DataError(f"{root}: planner codebook_size {planner.codebook_size} != tokenizer's {vqvae.codebook_size}")
+    if not vqvae.causal:
+        raise DataError(f"{root / TOKENIZER}: generation needs a causal decoder (model.causal = true)")
+    if vq_cfg.scene.repr == "voxel":
+        raise ScemosError(f"{root / TOKENIZER}: scene.repr 'voxel' is not supported by generation (height maps only)")
+    data = pl_cfg.data
+    window = int(data.tokens_per_window)
+    seq = int(data.get("sequence_tokens", 2 * window))
+    sampling = pl_cfg.get("sampling")
+    return Models(
+        vqvae=vqvae, vqvae_vars=vq_vars, planner=planner, planner_params=pl_vars["params"],
+        refiner=refiner, refiner_params=refiner_params, stats=load_stats(root / STATS),
+        text_encoder=text_encoder if text_encoder is not None else _text_encoder(pl_cfg),
+        image_encoder=None if planner.bev_encoder == "cnn" else _image_encoder(pl_cfg),
+        fps=float(vq_cfg.data.fps), grid=int(vq_cfg.scene.grid), radius=float(vq_cfg.scene.radius),
+        ceiling_cut=float(vq_cfg.scene.ceiling_cut), text_len=int(data.get("text_len", 32)),
+        bev_size=int(data.bev_size), window_tokens=window, context_tokens=max(seq - 1 - window, 0),
+        bev_every=int(data.get("bev_stride", window)),
+        sampling=dict(sampling.to_dict()) if sampling is not None else {"guidance_scale": 1.0, "temperature": 1.0,
+                                                                         "top_k": 0},
+        encoders={"text": str(pl_cfg.encoders.text), "bev": str(pl_cfg.encoders.bev)},
+        workdir=str(root))
+
+
+def models_summary(models: Models) -> str:
+    """One JSON line describing the loaded models (for logs and outputs)."""
+    return json.dumps({"workdir": models.workdir, "fps": models.fps, "grid": models.grid,
+                       "codebook_size": models.codebook_size, "refiner": models.refiner is not None,
+                       "encoders": models.encoders}, sort_keys=True)

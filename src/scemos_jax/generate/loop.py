@@ -1,0 +1,242 @@
+"""The recursive inference loop (DESIGN §1, §7; issue 5 §2), B motions advancing together.
+
+Per instruction k and per chunk of at most `bev_every` tokens:
+  1. BEV: render each motion's scene aimed at its CURRENT root and heading (Mitsuba), encode it
+     (the planner's BEV CNN, or DINOv2 features), and run the condition prefix [text_k | BEV] once
+     into the planner's key/value cache (2B rows with guidance: conditional and both-dropped).
+  2. Context: feed the motion's last `context_tokens` tokens (the same count for the whole batch:
+     the smallest history in it), or BOS when there are none, so the plan goes on where it was.
+  3. Tokens, one jitted `step` each:
+       a. height map (B, g, g) sampled by Embree at the current root (the last frame of the
+          previous token; token 0: the start) -- one call for all B roots;
+       b. sample token t from the guided logits (greedy / temperature / top-k; END allowed after
+          the instruction's first token when `stop_at_end`);
+       c. write (token, map) into the decoder window (W tokens; once full it slides by one) and
+          decode the window with the causal decoder; keep token t's 4 frames (B, 4, 263);
+       d. feed the token to the planner (cache) -> the logits of token t+1.
+     On the host the 4 frames are denormalised and the root integrated (float64, the arithmetic
+     of motion.trajectory) to the last frame of token t: the next map is sampled there.
+  END (or the instruction's share of the frame budget) closes an instruction; the next one
+  starts at step 1 with its own text and the tokens so far as context.
+After the loop the refiner's root velocities replace the decoded ones (`api.py`).
+
+Evaluation ablations only: `map_poses` (B, N, 3) samples token t's map at given (x, z, yaw) poses
+(ground-truth geometry) instead of the generated root; `forced_tokens` (B, N) replaces the planner's
+samples (teacher forcing). Shapes under jit are fixed per (batch, models), so no token recompiles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+from scemos_jax.errors import ScemosError
+from scemos_jax.generate import planner_steps
+from scemos_jax.generate.sampling import Sampling, mask_end, sample_tokens
+from scemos_jax.models.planner import special_ids
+from scemos_jax.models.vqvae import MotionVQVAE
+from scemos_jax.motion.layout import FEATURE_DIM
+
+
+@dataclasses.dataclass
+class LoopResult:
+    """Per motion b: features[b] (4·n_b, 263) normalised, tokens[b] (n_b,), maps[b] (n_b, g, g) the
+    decoder's height maps, map_poses[b] (n_b, 3) (x, z, yaw) where each was sampled, spans[b] the
+    (start, end) model frames of each instruction; timing in seconds."""
+
+    features: list
+    tokens: list
+    maps: list
+    map_poses: list
+    spans: list
+    timing: dict
+
+
+def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Advance (x, z, yaw) pose (B, 3) over the pending velocity (B, 3) and frames[:, :-1]; returns the
+    pose at the last frame and that frame's velocity (the next pending). frames: (B, F, 263) SI units.
+
+    Same step as motion.trajectory.decode_host: root += R(yaw)(v_left, v_fwd)/fps; yaw += v_yaw/fps.
+    """
+    x, z, yaw = (pose[:, i].astype(np.float64) for i in range(3))
+    vels = np.concatenate([pending[:, None], frames[:, :-1, :3].astype(np.float64)], axis=1)
+    for k in range(vels.shape[1]):
+        vy, vl, vf = vels[:, k, 0], vels[:, k, 1], vels[:, k, 2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        x = x + (vl * c + vf * s) / fps
+        z = z + (-vl * s + vf * c) / fps
+        yaw = yaw + vy / fps
+    return np.stack([x, z, yaw], axis=1), frames[:, -1, :3].astype(np.float64)
+
+
+class RecursiveLoop:
+    """Holds the jitted planner/decoder steps for one (models, sampling, batch size).
+
+    models: a `generate.load.Models`. no_cache: re-run the planner's whole prefix per token (the
+    benchmark's comparison). bev_every: tokens between BEV re-captures (default: models.bev_every).
+    """
+
+    def __init__(self, models: Any, sampling: Sampling, batch: int, *, bev_every: int | None = None,
+                 no_cache: bool = False):
+        self.m = models
+        self.sampling = sampling
+        self.batch = int(batch)
+        self.bev_every = int(bev_every or models.bev_every)
+        self.window = int(models.window_tokens)
+        self.context = int(models.context_tokens)
+        self.ids = special_ids(models.codebook_size)
+        self.no_cache = bool(no_cache)
+        planner, vq = models.planner, models.vqvae
+        self.fpt = int(vq.frames_per_token)
+        if self.bev_every < 1:
+            raise ScemosError(f"bev_every must be at least 1 token, got {self.bev_every}")
+        self.seq_len = max(self.context, 1) + self.bev_every + 1
+        if self.seq_len > planner.max_len:
+            raise ScemosError(f"context ({self.context}) + bev_every ({self.bev_every}) + 1 exceeds the planner's "
+                              f"max_len {planner.max_len}; lower bev_every")
+        guided = sampling.guided
+        greedy, top_k = sampling.is_greedy, int(sampling.top_k)
+        uses_maps = vq.scene_repr != "none"
+        if self.no_cache:
+            start = lambda p, t, m, v: planner_steps.full_start(planner, p, t, m, v, guided, self.seq_len)  # noqa: E731
+            feed = lambda p, s, tok, sc: planner_steps.full_feed(planner, p, s, tok, sc, guided)  # noqa: E731
+        else:
+            start = lambda p, t, m, v: planner_steps.cached_start(planner, p, t, m, v, guided)  # noqa: E731
+            feed = lambda p, s, tok, sc: planner_steps.cached_feed(planner, p, s, tok, sc, guided)  # noqa: E731
+        window, fpt, end_id = self.window, self.fpt, self.ids["end"]
+
+        def step(pl_params, vq_vars, pstate, logits, codes, maps, pos, new_map, active, allow_end, forced,
+                 use_forced, key, temperature, scale):
+            token = sample_tokens(mask_end(logits, end_id, allow_end), key, temperature, top_k, greedy)
+            token = jnp.where(use_forced, forced, token)
+            emit = active & (token != end_id)
+            slide = emit & (pos >= window)
+            codes = jnp.where(slide[:, None], jnp.roll(codes, -1, axis=1), codes)
+            maps = jnp.where(slide[:, None, None, None], jnp.roll(maps, -1, axis=1), maps)
+            p = jnp.minimum(pos, window - 1)
+            rows = jnp.arange(codes.shape[0])
+            codes = codes.at[rows, p].set(jnp.where(emit, jnp.minimum(token, end_id - 1), codes[rows, p]))
+            maps = maps.at[rows, p].set(jnp.where(emit[:, None, None], new_map, maps[rows, p]))
+            out = vq.apply(vq_vars, codes, maps if uses_maps else None, method=MotionVQVAE.decode)
+            idx = p[:, None] * fpt + jnp.arange(fpt)[None]
+            frames = jnp.take_along_axis(out, idx[:, :, None], axis=1)
+            logits, pstate = feed(pl_params, pstate, token, scale)
+            return token, frames, emit, codes, maps, pos + emit, logits, pstate
+
+        self._start = jax.jit(start)
+        self._feed = jax.jit(feed, donate_argnums=(1,))
+        self._step = jax.jit(step, donate_argnums=(2, 4, 5))
+
+    # ------------------------------------------------------------------ host loop
+
+    def run(self, *, texts: list, heights: Any, render_bev: Callable, encode_bev: Callable | None,
+            starts: np.ndarray, yaws: np.ndarray, n_tokens: int, seed: int, stop_at_end: bool = True,
+            map_poses: np.ndarray | None = None, forced_tokens: np.ndarray | None = None,
+            progress: bool = False) -> LoopResult:
+        """texts: K instructions of B strings each, already encoded: list of (features (B, Lt, D),
+        mask (B, Lt)); heights: `.sample(xz (B,2), yaw (B,)) -> (B, g, g)`; render_bev(b, xz, yaw) ->
+        uint8 image; encode_bev: images (B, S, S, 3) -> (B, 49, D) or None (the planner's own CNN);
+        starts (B, 2) metres, yaws (B,) radians; n_tokens: the token budget per motion."""
+        m, b, g = self.m, self.batch, int(self.m.grid)
+        k_instr = len(texts)
+        if k_instr == 0:
+            raise ScemosError("generation needs at least one text instruction")
+        if np.shape(starts) != (b, 2) or np.shape(yaws) != (b,):
+            raise ScemosError(f"starts must be ({b}, 2) and yaws ({b},), got {np.shape(starts)}, {np.shape(yaws)}")
+        for name, a in (("map_poses", map_poses), ("forced_tokens", forced_tokens)):
+            if a is not None and (np.shape(a)[0] != b or np.shape(a)[1] < n_tokens):
+                raise ScemosError(f"{name} must cover {b} motions x {n_tokens} tokens, got {np.shape(a)}")
+        timing = dict.fromkeys(("token_loop_s", "heightmap_s", "bev_render_s", "bev_encode_s"), 0.0)
+        mean, std = np.asarray(m.stats.mean, np.float64), np.asarray(m.stats.std, np.float64)
+        scale = jnp.float32(self.sampling.cfg_scale)
+        temperature = jnp.float32(self.sampling.temperature)
+        key = jax.random.PRNGKey(int(seed))
+        pose = np.concatenate([np.asarray(starts, np.float64), np.asarray(yaws, np.float64)[:, None]], axis=1)
+        pending = np.zeros((b, 3))
+        codes = jnp.zeros((b, self.window), jnp.int32)
+        maps_buf = jnp.zeros((b, self.window, g, g), jnp.float32)
+        pos = jnp.zeros((b,), jnp.int32)
+        history = [[] for _ in range(b)]
+        feats = [[] for _ in range(b)]
+        seen_maps = [[] for _ in range(b)]
+        seen_poses = [[] for _ in range(b)]
+        spans = [[] for _ in range(b)]
+        used = np.zeros(b, np.int64)
+        no_force = np.zeros(b, bool)
+        step_index = 0
+        bar = tqdm(total=n_tokens, desc="generate tokens", disable=not progress, leave=False)
+        for k, (text, text_mask) in enumerate(texts):
+            budget = used + -(-(n_tokens - used) // (k_instr - k))  # an even share of what is left
+            instr_used = np.zeros(b, np.int64)
+            ended = np.zeros(b, bool)
+            first_frame = used * self.fpt
+            while True:
+                active = ~ended & (used < budget)
+                if not active.any():
+                    break
+                t0 = time.perf_counter()
+                images = np.stack([render_bev(i, pose[i, :2], pose[i, 2]) for i in range(b)])
+                t1 = time.perf_counter()
+                bev = encode_bev(images) if encode_bev is not None else images
+                pstate = self._start(m.planner_params, jnp.asarray(text), jnp.asarray(text_mask), jnp.asarray(bev))
+                n_ctx = min(self.context, min(len(h) for h in history))
+                head = (np.array([h[-n_ctx:] for h in history], np.int32) if n_ctx
+                        else np.full((b, 1), self.ids["bos"], np.int32))
+                for j in range(head.shape[1]):
+                    logits, pstate = self._feed(m.planner_params, pstate, jnp.asarray(head[:, j]), scale)
+                jax.block_until_ready(logits)
+                t2 = time.perf_counter()
+                timing["bev_render_s"] += t1 - t0
+                timing["bev_encode_s"] += t2 - t1
+                for _ in range(self.bev_every):
+                    active = ~ended & (used < budget)
+                    if not active.any():
+                        break
+                    t0 = time.perf_counter()
+                    if map_poses is not None:
+                        at = np.asarray(map_poses)[np.arange(b), np.minimum(used, n_tokens - 1)]
+                    else:
+                        at = pose
+                    new_map = heights.sample(at[:, :2], at[:, 2]) if heights is not None else np.zeros((b, g, g), np.float32)
+                    t1 = time.perf_counter()
+                    if forced_tokens is not None:
+                        forced = np.asarray(forced_tokens)[np.arange(b), np.minimum(used, n_tokens - 1)].astype(np.int32)
+                        use_forced = np.ones(b, bool)
+                    else:
+                        forced, use_forced = np.zeros(b, np.int32), no_force
+                    allow_end = np.full(b, bool(stop_at_end)) & (instr_used >= 1)
+                    token, frames, emit, codes, maps_buf, pos, logits, pstate = self._step(
+                        m.planner_params, m.vqvae_vars, pstate, logits, codes, maps_buf, pos, jnp.asarray(new_map),
+                        jnp.asarray(active), jnp.asarray(allow_end), jnp.asarray(forced), jnp.asarray(use_forced),
+                        jax.random.fold_in(key, step_index), temperature, scale)
+                    token, frames, emit = np.asarray(token), np.asarray(frames, np.float64), np.asarray(emit)
+                    step_index += 1
+                    si = frames * std + mean
+                    new_pose, new_pending = integrate(pose, pending, si, m.fps)
+                    for i in np.flatnonzero(emit):
+                        history[i].append(int(token[i]))
+                        feats[i].append(frames[i])
+                        seen_maps[i].append(new_map[i])
+                        seen_poses[i].append(at[i].copy())
+                    pose = np.where(emit[:, None], new_pose, pose)
+                    pending = np.where(emit[:, None], new_pending, pending)
+                    ended |= active & ~emit
+                    used += emit
+                    instr_used += emit
+                    bar.update(int(emit.min()) if emit.all() else 0)
+                    t2 = time.perf_counter()
+                    timing["heightmap_s"] += t1 - t0
+                    timing["token_loop_s"] += t2 - t1
+            for i in range(b):
+                spans[i].append((int(first_frame[i]), int(used[i] * self.fpt)))
+        bar.close()
+        feature_list = [np.concatenate(f, axis=0) if f else np.zeros((0, FEATURE_DIM)) for f in feats]
+        return LoopResult(feature_list, [np.asarray(h, np.int32) for h in history],
+                          [np.asarray(x, np.float32).reshape(-1, g, g) for x in seen_maps],
+                          [np.asarray(x, np.float64).reshape(-1, 3) for x in seen_poses], spans, timing)
