@@ -35,3 +35,25 @@ def write_long_dataset(path):
 
 def tiny_config(task: str, root: str, *overrides: str):
     return configs.load_config(f"experiments/{task}.py:tiny", [f"--config.data.root={root}", *overrides])
+
+
+def save_untrained_tokenizer(config, workdir):
+    """A tokenizer workdir with one checkpoint of freshly initialised variables (no training)."""
+    import jax
+
+    from scemos_jax.data import pipeline
+    from scemos_jax.train.checkpoint import Checkpointer
+    from scemos_jax.train.optim import make_optimizer
+    from scemos_jax.train.state import create_state
+    from scemos_jax.train.tasks import get_task
+
+    task = get_task(config)
+    data = pipeline.make_train_iterator(config, "vqvae", 2, 0, 1)
+    batch = next(data)
+    tx = make_optimizer(config.optimizer, int(config.total_steps))
+    state = create_state(task.init_variables(jax.random.PRNGKey(0), batch), tx, 0)
+    configs.save_config(config, workdir)
+    ckpt = Checkpointer(workdir, 2)
+    ckpt.save(state, data, configs.config_to_json(config))
+    ckpt.close()
+    return str(workdir), state

@@ -105,7 +105,7 @@ def test_objects_placed_at_first_frame_and_pose_variants_are_scenes(imported):
 
 
 def test_smplx_path_equals_smplx_forward(release, tmp_path):
-    from scemos_jax.body.smplx import load_smplx, smplx_forward
+    from scemos_jax.body.smplx import load_smplx, smplx_forward_jit
     from test_body_smplx import write_random_smplx
 
     src = _copy(release, tmp_path)
@@ -122,7 +122,7 @@ def test_smplx_path_equals_smplx_forward(release, tmp_path):
     model = load_smplx(model_path, num_betas=10)
     b = np.zeros(10, np.float32)
     b[:2] = betas
-    _, ref = smplx_forward(model, betas=b[None], global_orient=written["orient"][43:100],
+    _, ref = smplx_forward_jit(model, betas=b[None], global_orient=written["orient"][43:100],
                            body_pose=written["pose"][43:100], transl=written["transl"][43:100])
     np.testing.assert_allclose(ds.sequence("2023-01-01_10-00-00.1").joints, np.asarray(ref)[:, :22], atol=1e-5)
 
@@ -213,7 +213,7 @@ def test_malicious_object_pose_pickle_is_refused_and_runs_nothing(release, tmp_p
     _expect(src, tmp_path, "refuses global", "system", "2023-01-01@10-05-00.npy")
     assert not flag.exists()
     with pytest.raises(DataError, match="refuses global builtins.eval"):
-        restricted_loads(pickle.dumps(eval.__reduce__() if False else _EvalCall()), "x")
+        restricted_loads(pickle.dumps(_EvalCall()), "x")
     assert not flag.exists()
 
 

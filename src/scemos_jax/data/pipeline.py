@@ -125,6 +125,11 @@ def make_source(config, task_name: str, split: str):
     return records, loader
 
 
+def host_shard(num_records: int, process_index: int, process_count: int) -> np.ndarray:
+    """Record indices of one host: every process_count-th from process_index (disjoint, covering)."""
+    return np.arange(int(num_records))[int(process_index)::int(process_count)]
+
+
 def _read_options(config) -> grain.ReadOptions:
     # Threads overlap Embree casts and memory-map reads; workers add processes on top.
     return grain.ReadOptions(num_threads=2, prefetch_buffer_size=max(2, int(config.data.get("prefetch", 2))))
@@ -145,7 +150,7 @@ def make_train_iterator(config, task_name: str, local_batch: int, process_index:
         raise ScemosError(f"process_index {process_index} is outside 0..{process_count - 1}")
     split = str(config.data.get("split", "train") or "train")
     records, loader = make_source(config, task_name, split)
-    shard = np.arange(len(records))[process_index::process_count]
+    shard = host_shard(len(records), process_index, process_count)
     if len(shard) == 0:
         raise DataError(f"{config.data.root}: the {split} split gives {len(records)} {task_name} examples, too few "
                         f"for {process_count} host(s) (windows need {int(config.data.window)} model frames at "
@@ -159,7 +164,7 @@ def make_eval_iterator(config, task_name: str, local_batch: int, process_index: 
                        split: str = "val") -> grain.DatasetIterator:
     """One ordered pass over `split`, per-host sharded, the last batch padded (weight 0)."""
     records, loader = make_source(config, task_name, split)
-    shard = list(range(len(records)))[process_index::process_count]
+    shard = host_shard(len(records), process_index, process_count).tolist()
     if not shard:
         raise DataError(f"{config.data.root}: the {split} split gives no {task_name} examples")
     pad = -len(shard) % int(local_batch)

@@ -191,8 +191,9 @@ def import_joints(src: str, out: str, fps: Optional[float] = None, overwrite: bo
             n = len(joints)
             annotations = []
             for start, end, text, action in anns:
-                a = min(n - 1, int(round(start * scale)))
-                b = min(n, max(a + 1, int(round(end * scale))))
+                # New frame i (time i / out_fps) lies in the span when start <= i / scale < end.
+                a = min(n - 1, math.ceil(start * scale - 1e-9))
+                b = min(n, max(a + 1, math.ceil(end * scale - 1e-9)))
                 annotations.append(Annotation(a, b, text, action or infer_action(text), None))
             w.add_sequence(name, scene, joints, out_fps, annotations)
             frames += n
