@@ -37,6 +37,7 @@ def _rel(a, b):
 
 
 @pytest.mark.multiprocess
+@pytest.mark.slow
 def test_one_device_and_eight_devices_give_the_same_losses(tmp_path):
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=8", "JAX_PLATFORMS": "cpu"}
     proc = subprocess.run([sys.executable, "-c", ONE_VS_EIGHT, str(tmp_path)], env=env,
@@ -56,6 +57,7 @@ def _free_port() -> int:
 
 
 @pytest.mark.multiprocess
+@pytest.mark.slow
 def test_two_processes_on_localhost_match_one_process(tmp_path):
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     env.pop("XLA_FLAGS", None)

@@ -39,6 +39,7 @@ def _cmd(workdir, gate):
 
 
 @pytest.mark.multiprocess
+@pytest.mark.slow
 def test_sigkill_and_rerun_matches_uninterrupted_run(tmp_path):
     gate = tmp_path / "gate"
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}

@@ -1,0 +1,128 @@
+"""The whole SceMoS pipeline in one config: blocks `data`, `encoders`, `tokenizer`, `planner`,
+`refiner`, `evaluator`, `generate`, `evaluate` and the optional `baselines`.
+
+Each model block IS the single-model config of its file (`vqvae.py`, `planner.py`, ...), built by
+that file's own `get_config(variant)`, so `scemos pipeline` trains exactly what `scemos train` would.
+The top-level `data` and `encoders` blocks are copied into every model block when a stage runs
+(scemos_jax.pipeline.blocks), so the models never disagree on the dataset, frame rate or encoders.
+
+Variants: tiny (whole pipeline in a minute or two on a 2-core CPU), demo (`make demo`: synth +
+pipeline + samples within 15 minutes there), synthetic (a few CPU hours on the full procedural
+world), paper (the paper's model sizes and schedules).
+
+Usage: scemos pipeline --config experiments/scemos.py:tiny --workdir W --config.data.root=DATA
+"""
+
+import importlib.util
+import os
+
+import ml_collections
+
+VARIANTS = ("paper", "synthetic", "demo", "tiny")
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"scemos_block_{name}", os.path.join(_HERE, f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)  # now, while this folder (for `import common`) is on sys.path
+    return module
+
+
+_BLOCKS = {name: _load(name) for name in ("vqvae", "planner", "refiner", "evaluator")}
+
+
+def _single(name, variant):
+    """`get_config(variant)` of the sibling experiment file `name`.py."""
+    return _BLOCKS[name].get_config(variant)
+
+
+def _steps(block, total, log_every=None, checkpoint_every=None, batch=None):
+    block.total_steps = total
+    block.log_every = log_every or max(1, total // 20)
+    block.checkpoint_every = checkpoint_every or max(1, total // 2)
+    if batch:
+        block.batch_size = batch
+
+
+def get_config(arg=None):
+    variant = arg or "paper"
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}")
+    model_variant = {"paper": "paper", "synthetic": "synthetic", "demo": "tiny", "tiny": "tiny"}[variant]
+    c = ml_collections.ConfigDict()
+    c.variant = variant
+    c.seed = 0
+
+    c.data = ml_collections.ConfigDict()
+    c.data.root = ""  # the dataset folder: --config.data.root=DATA
+    c.data.cache_dir = ""  # "" means DATA/cache
+    c.data.fps = 10
+    c.data.num_workers = 0
+
+    # Offline defaults: MiniLM text features (384-d, pretrained), a BEV CNN trained with the planner.
+    c.encoders = ml_collections.ConfigDict()
+    c.encoders.text = "minilm"
+    c.encoders.text_dim = 384
+    c.encoders.text_checkpoint = ""
+    c.encoders.bev = "cnn"
+    c.encoders.bev_dim = 768
+    c.encoders.bev_checkpoint = ""
+
+    c.tokenizer = _single("vqvae", model_variant)
+    c.planner = _single("planner", model_variant)
+    c.refiner = _single("refiner", model_variant)
+    c.evaluator = _single("evaluator", model_variant)
+    # The planner predicts the tokenizer's codes: one codebook size for both.
+    c.planner.model.codebook_size = c.tokenizer.model.codebook_size
+
+    c.generate = ml_collections.ConfigDict()
+    c.generate.cfg_scale = float(c.planner.sampling.guidance_scale)
+    c.generate.temperature = float(c.planner.sampling.temperature)
+    c.generate.top_k = int(c.planner.sampling.top_k)
+    c.generate.greedy = False
+    c.generate.bev_every = 0  # 0: the planner config's data.bev_stride (one window)
+    c.generate.batch = 8  # scenes per generation call
+
+    c.evaluate = ml_collections.ConfigDict()
+    c.evaluate.max_cases = 64  # manifest cases drawn from the test split (all when fewer)
+    c.evaluate.max_frames = 160  # model frames per case at most (the annotation's length otherwise)
+    c.evaluate.min_frames = 16
+    c.evaluate.seed = 0
+    c.evaluate.shuffled_bev = True  # the "SceMoS, BEV shuffled across cases" row
+    c.evaluate.voxel = 0.02  # metres: the penetration grid (TRUMANS ships 2 cm voxels)
+
+    # Optional baselines: A1 = the scene-agnostic tokenizer (scene.repr = none) with its own
+    # planner and refiner, trained on the same data.
+    c.baselines = ml_collections.ConfigDict()
+    c.baselines.a1 = variant != "tiny"
+    a1 = _single("vqvae", model_variant)
+    a1.scene.repr = "none"
+    c.baselines.a1_tokenizer = a1
+
+    if variant == "tiny":
+        # A minute or two here: the tiny single-model configs (20 steps each), few cases.
+        c.evaluate.max_cases = 8
+        c.evaluate.max_frames = 40
+        c.generate.batch = 8
+    elif variant == "demo":
+        # Sized for `make demo` on a 2-core CPU (synth + every stage + samples < 15 min): tiny
+        # widths, a few hundred steps each, so the models learn something from the small world.
+        for block in (c.tokenizer, c.baselines.a1_tokenizer):
+            _steps(block, 400, batch=16)
+            block.model.width = 64
+            block.model.codebook_size = 64
+            block.model.code_dim = 32
+            block.optimizer.lr = 5e-4
+        c.planner.model.codebook_size = 64
+        _steps(c.planner, 400, batch=16)
+        c.planner.model.width = 64
+        c.planner.model.num_heads = 4
+        c.planner.optimizer.lr = 5e-4
+        _steps(c.refiner, 200, batch=16)
+        _steps(c.evaluator, 200, batch=16)
+        c.evaluate.max_cases = 16
+        c.evaluate.max_frames = 80
+    elif variant == "synthetic":
+        c.evaluate.max_cases = 128
+    return c
