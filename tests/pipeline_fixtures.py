@@ -51,7 +51,8 @@ def save_untrained_tokenizer(config, workdir):
     data = pipeline.make_train_iterator(config, "vqvae", 2, 0, 1)
     batch = next(data)
     tx = make_optimizer(config.optimizer, int(config.total_steps))
-    state = create_state(task.init_variables(jax.random.PRNGKey(0), batch), tx, 0)
+    # one compiled init is much faster than eager op-by-op execution of the model
+    state = jax.jit(lambda k, b: create_state(task.init_variables(k, b), tx, 0))(jax.random.PRNGKey(0), batch)
     configs.save_config(config, workdir)
     ckpt = Checkpointer(workdir, 2)
     ckpt.save(state, data, configs.config_to_json(config))

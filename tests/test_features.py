@@ -184,7 +184,18 @@ def test_trajectory_helpers(batch):
         motion.with_trajectory(f, np.zeros((4, T - 1)), np.zeros((4, T - 1, 3)))
 
 
+def test_float64_features_on_request():
+    joints = random_motion(np.random.default_rng(9), T, FPS, noise=0.01)
+    f, o = motion.features_from_joints(joints, FPS, dtype=np.float64)
+    assert f.dtype == np.float64
+    assert max_err(motion.joints_from_features(f, o, FPS), joints[:-1]) < 1e-9
+
+
 def test_bad_shapes_raise_clear_errors():
+    bad = random_motion(np.random.default_rng(1), 10, FPS)
+    bad[4, 3, 1] = np.nan
+    with pytest.raises(ValueError, match="not finite.*4"):
+        motion.features_from_joints(bad, FPS)
     with pytest.raises(ValueError, match="22, 3"):
         motion.features_from_joints(np.zeros((10, 21, 3)), FPS)
     with pytest.raises(ValueError, match="T>=2"):

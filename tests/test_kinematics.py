@@ -60,10 +60,16 @@ def test_fk_matches_numpy_reference(seed):
 
 def test_fk_is_differentiable():
     local, root, offsets = (jnp.asarray(a, jnp.float32) for a in random_pose(1))
-    g_root = jax.jit(jax.grad(lambda r: K.forward_kinematics(local, r, offsets)[..., 0].sum()))(root)
+
+    @jax.jit
+    def grads(local, root, offsets):
+        g_root = jax.grad(lambda r: K.forward_kinematics(local, r, offsets)[..., 0].sum())(root)
+        g_off = jax.jacobian(lambda o: K.forward_kinematics(local[0], root[0], o)[20])(offsets[0])
+        return g_root, g_off
+
+    g_root, g_off = grads(local, root, offsets)
     np.testing.assert_allclose(g_root, np.tile([22.0, 0, 0], (B, 1)), atol=1e-5)  # every joint moves with the root
     # d(left wrist)/d(left elbow's offset) is the elbow's parent world rotation (shoulder).
-    g_off = jax.jit(jax.jacobian(lambda o: K.forward_kinematics(local[0], root[0], o)[20]))(offsets[0])
     _, world = K.forward_kinematics_full(np.asarray(local[0], np.float64), np.asarray(root[0]), np.asarray(offsets[0]))
     np.testing.assert_allclose(g_off[:, 18, :], world[16], atol=1e-5)
 

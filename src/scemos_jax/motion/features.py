@@ -60,6 +60,9 @@ assert [s.start for s in _ORDER[1:]] == [s.stop for s in _ORDER[:-1]] and _ORDER
 def _features_host(joints, fps, ground_height, dtype):
     joints = np.asarray(joints, dtype=np.float64)
     _check_joints(joints)
+    if not np.isfinite(joints).all():
+        bad = np.argwhere(~np.isfinite(joints).all(axis=(-1, -2)))[0]
+        raise ValueError(f"features_from_joints: joints are not finite (first at frame index {tuple(bad)})")
     yaw = body_heading(joints)
     root_xz = joints[..., 0, ::2]
     yaw_vel, planar, yaw_hat = trajectory.encode_host(yaw, root_xz, fps, dtype=dtype)
