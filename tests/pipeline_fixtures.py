@@ -51,8 +51,12 @@ def save_untrained_tokenizer(config, workdir):
     data = pipeline.make_train_iterator(config, "vqvae", 2, 0, 1)
     batch = next(data)
     tx = make_optimizer(config.optimizer, int(config.total_steps))
-    # one compiled init is much faster than eager op-by-op execution of the model
-    state = jax.jit(lambda k, b: create_state(task.init_variables(k, b), tx, 0))(jax.random.PRNGKey(0), batch)
+    # Random variables of the model's shapes: compiling the real init takes ~20 s on this CPU, and
+    # these tests check the storage and alignment of codes, not what a trained tokenizer learned.
+    shapes = jax.eval_shape(task.init_variables, jax.random.PRNGKey(0), batch)
+    rng = np.random.default_rng(0)
+    variables = jax.tree.map(lambda s: (0.1 * rng.standard_normal(s.shape)).astype(s.dtype), shapes)
+    state = create_state(variables, tx, 0)
     configs.save_config(config, workdir)
     ckpt = Checkpointer(workdir, 2)
     ckpt.save(state, data, configs.config_to_json(config))

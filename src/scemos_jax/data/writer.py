@@ -273,6 +273,20 @@ class DatasetWriter:
         })
         self._scenes[scene_id] = {"split": split, "instance_ids": set(ids)}
 
+    def add_scene_file(self, scene_id: str, name: str, arrays: dict[str, np.ndarray]) -> None:
+        """Store extra per-scene arrays as `scenes/<scene_id>/<name>.npz` (e.g. TRUMANS occupancy grids)."""
+        self._require_open()
+        if scene_id not in self._scenes:
+            raise DataError(f"{self.out_dir}: add_scene_file for unknown scene {scene_id!r}")
+        check_id("scene file", name)
+        if name in ("mesh", "scene"):
+            raise DataError(f"{self.out_dir}: scene file name {name!r} is reserved")
+        write_npz(os.path.join(self._tmp, "scenes", scene_id, f"{name}.npz"), arrays)
+
+    def set_info(self, info: dict) -> None:
+        """Replace the dataset's `info` block (written at close), e.g. with statistics gathered while importing."""
+        self.info = to_jsonable(dict(info), f"{self.out_dir}: info")
+
     # -- sequences ------------------------------------------------------------------------------
     def add_sequence(self, seq_id: str, scene_id: str, joints: np.ndarray, fps: float,
                      annotations: list[Annotation], extras: Optional[dict[str, np.ndarray]] = None) -> None:

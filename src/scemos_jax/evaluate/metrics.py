@@ -141,3 +141,74 @@ def mpjve_mm(pred: np.ndarray, target: np.ndarray) -> float:
     dp = np.diff(pred, axis=-3)
     dt = np.diff(target, axis=-3)
     return float(np.linalg.norm(dp - dt, axis=-1).mean() * 1e3)
+
+
+# --- scene interaction (capsule body, docs/metrics.md) ------------------------------------------
+
+CONTACT_DISTANCE = 0.05  # m: a capsule within 5 cm of the target object's surface touches it
+GOAL_DISTANCE = 0.5      # m: pelvis within this of the target's affordance area at the last frame
+
+
+def penetration_cm(joints: Motions, sdfs: Sequence, samples_per_capsule: int = 5) -> tuple[float, float]:
+    """(mean, max) penetration depth in cm of the capsule body into the scene.
+
+    joints: motions (T, 22, 3) metres; sdfs: per motion, a signed distance function of its scene
+    ((N, 3) points -> (N,) metres, negative inside). Per frame the depth is the deepest capsule
+    sample, max(0, radius − sdf); the mean runs over every frame of every motion, the max too.
+    """
+    from scemos_jax.body.capsules import penetration_depth
+
+    motions = _as_list(joints)
+    if len(motions) != len(sdfs):
+        raise ValueError(f"{len(motions)} motions but {len(sdfs)} scene distance functions")
+    depths = np.concatenate([penetration_depth(m, f, samples_per_capsule) for m, f in zip(motions, sdfs)])
+    if depths.size == 0:
+        raise ValueError("penetration needs at least one frame")
+    return float(depths.mean() * 100.0), float(depths.max() * 100.0)
+
+
+def contact(joints: Motions, fps: float, cases: Sequence[Optional[dict]]) -> tuple[Optional[float], int]:
+    """(fraction, interaction frames): the share of interaction frames whose body touches the target.
+
+    cases: per motion None (no interaction asked) or {"action": sit|lie|step_up, "height": m of the
+    affordance surface, "object": trimesh of the target object}. Interaction frames follow
+    `interaction.interaction_frames`; a frame touches when the capsule body comes within 5 cm of the
+    object's surface. Pooled over all interaction frames of all motions; None when there are none.
+    """
+    from scemos_jax.evaluate.interaction import body_object_clearance, interaction_frames
+
+    touching, total = 0, 0
+    for seq, case in zip(_as_list(joints), cases):
+        if case is None:
+            continue
+        frames = interaction_frames(seq, fps, case["action"], float(case["height"]))
+        if not frames.any():
+            continue
+        gap = body_object_clearance(seq[frames], case["object"])
+        touching += int((gap <= CONTACT_DISTANCE).sum())
+        total += int(frames.sum())
+    return (touching / total if total else None), total
+
+
+def goal_reach(joints: Motions, cases: Sequence[Optional[dict]]) -> tuple[Optional[float], int]:
+    """(fraction, cases counted): motions whose last frame is at the target and in the asked posture.
+
+    cases: per motion None (no target) or {"action", "height" (m or None), "center" [x, z], "size"
+    [w, d], "yaw"}: the target's affordance area (or its bounding-box footprint when it has no
+    affordance for the action). Reached: the last frame's pelvis is within 0.5 m of that area and,
+    for sit / lie / step_up, `interaction.posture_ok` holds there. None when no case has a target.
+    """
+    from scemos_jax.evaluate.interaction import posture_ok, rectangle_distance
+
+    reached, counted = 0, 0
+    for seq, case in zip(_as_list(joints), cases):
+        if case is None:
+            continue
+        counted += 1
+        last = seq[-1:]
+        near = rectangle_distance(last[0, PELVIS][[0, 2]], case["center"], case["size"], float(case["yaw"]))
+        ok = near <= GOAL_DISTANCE
+        if case.get("height") is not None:
+            ok = ok and bool(posture_ok(last, case["action"], float(case["height"]))[0])
+        reached += int(ok)
+    return (reached / counted if counted else None), counted

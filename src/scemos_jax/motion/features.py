@@ -85,7 +85,7 @@ def features_from_joints_jax(joints, fps: float, ground_height=None):
     ground = None if ground_height is None else jnp.asarray(ground_height, joints.dtype)
     blocks = [yaw_vel[..., None], planar] + _pose_features(jnp, joints, yaw_hat, fps, ground)
     features = jnp.concatenate(blocks, axis=-1)
-    return features, MotionOrigin(x=root_xz[..., 0, 0], z=root_xz[..., 0, 1], yaw=rotations.wrap_angle(yaw[..., 0]))
+    return features, MotionOrigin(x=root_xz[..., 0, 0], z=root_xz[..., 0, 1], yaw=yaw[..., 0])
 
 
 def features_from_joints(joints, fps: float, ground_height=None, dtype=np.float32):

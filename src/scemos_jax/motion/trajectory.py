@@ -130,7 +130,7 @@ def _advance(yaw, x, z, vy, vl, vf, fps):
 def encode_jax(yaw, root_xz, fps: float):
     """jax path of `encode_host`: returns yaw_vel (..., T-1), planar (..., T-1, 2), decoded headings (..., T-1)."""
     fps = float(fps)
-    yaw0 = wrap_angle(yaw[..., 0])
+    yaw0 = yaw[..., 0]  # not re-wrapped: the decoder must start from the very same bits
 
     def step(carry, target):
         y, x, z = carry
@@ -158,7 +158,7 @@ def decode_jax(yaw_vel, planar, origin: MotionOrigin, fps: float):
         y, x, z = carry
         return _advance(y, x, z, *vel, fps), carry
 
-    init = tuple(jnp.broadcast_to(jnp.asarray(v, dtype), batch) for v in (wrap_angle(jnp.asarray(origin.yaw, dtype)), origin.x, origin.z))
+    init = tuple(jnp.broadcast_to(jnp.asarray(v, dtype), batch) for v in (origin.yaw, origin.x, origin.z))
     vel = (jnp.moveaxis(yaw_vel, -1, 0), jnp.moveaxis(planar[..., 0], -1, 0), jnp.moveaxis(planar[..., 1], -1, 0))
     _, (y, x, z) = jax.lax.scan(step, init, vel)
     y, x, z = (jnp.moveaxis(a, 0, -1) for a in (y, x, z))

@@ -42,7 +42,7 @@ class SmplxJoints:
         import jax
         import jax.numpy as jnp
 
-        from scemos_jax.body.smplx import _rigid_transforms, _rodrigues, load_smplx
+        from scemos_jax.body.smplx import load_smplx, pose_body_joints, rest_joints
 
         model = load_smplx(model_path, num_betas=10)
         b = np.zeros(model.num_betas, np.float32)
@@ -52,18 +52,11 @@ class SmplxJoints:
                 raise DataError(f"--betas: {len(betas)} values, the model has {model.num_betas} shape directions")
             b[:len(betas)] = betas
         self.betas = b
-        coefficients = jnp.concatenate([jnp.asarray(b), jnp.zeros(model.num_expression, jnp.float32)])
-        shaped = model.v_template + jnp.einsum("l,vcl->vc", coefficients, model.shapedirs)
-        rest = (model.j_regressor[:NUM_JOINTS] @ shaped)[None]           # (1, 22, 3)
-        parents = model.parents[:NUM_JOINTS]
-        pose_mean = model.pose_mean[: 3 * NUM_JOINTS]
+        rest = rest_joints(model, jnp.asarray(b), NUM_JOINTS)
         self._jnp = jnp
 
         def body(orient, pose, transl):
-            full = jnp.concatenate([orient, pose], axis=-1) + pose_mean   # (B, 66) axis-angle
-            rotations = _rodrigues(full.reshape(-1, NUM_JOINTS, 3))
-            joints, _ = _rigid_transforms(rotations, jnp.broadcast_to(rest, (len(full), NUM_JOINTS, 3)), parents)
-            return joints + transl[:, None]
+            return pose_body_joints(model, rest, orient, pose, transl)
 
         self._fn = jax.jit(body)
 

@@ -32,7 +32,7 @@ from scemos_jax.data.importers.trumans_layout import (
     OCCUPANCY_BOUNDS, OCCUPANCY_SHAPE, find_segments, natural_key, open_release,
 )
 from scemos_jax.data.types import Annotation
-from scemos_jax.data.writer import DatasetWriter, to_jsonable, write_json, write_npz
+from scemos_jax.data.writer import DatasetWriter, write_json, write_npz
 from scemos_jax.errors import DataError
 
 # Bump when the staged files change meaning, so an old staging folder is never reused.
@@ -236,8 +236,7 @@ def _write_dataset(release, segments, staging: str, out: str, options: TrumansOp
                             room={"trumans_room": room, "object_poses": {n: m.tolist() for n, m in sorted(placement.items())}})
                 scene_objects[scene_id] = objects
                 if occupancy is not None:
-                    # The writer has no per-scene file API yet; its temporary folder is renamed as a whole.
-                    write_npz(os.path.join(w._tmp, "scenes", scene_id, "occupancy.npz"), {
+                    w.add_scene_file(scene_id, "occupancy", {
                         "packed": np.packbits(occupancy.reshape(-1)), "shape": np.asarray(OCCUPANCY_SHAPE, np.int32),
                         "bounds_min": np.asarray(OCCUPANCY_BOUNDS[0], np.float32),
                         "bounds_max": np.asarray(OCCUPANCY_BOUNDS[1], np.float32)})
@@ -261,7 +260,7 @@ def _write_dataset(release, segments, staging: str, out: str, options: TrumansOp
         speed = np.concatenate(speeds) if speeds else np.zeros(1)
         info["pelvis_speed_m_per_s"] = {"median": float(np.median(speed)), "p99": float(np.percentile(speed, 99))}
         # The summary is known only now; the writer serialises `info` when it finishes.
-        w.info = to_jsonable(info, f"{out}: info")
+        w.set_info(info)
     if info["pelvis_speed_m_per_s"]["p99"] > MAX_PLAUSIBLE_SPEED:
         print(f"scemos import-trumans: warning: 99th-percentile pelvis speed "
               f"{info['pelvis_speed_m_per_s']['p99']:.1f} m/s at --fps {options.fps:g}: is the frame rate right?",
