@@ -9,8 +9,10 @@ Mitsuba version and `DRJIT_LIBLLVM_PATH`, so later runs pay nothing. The environ
 
 from __future__ import annotations
 
+import glob
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -20,6 +22,8 @@ from scemos_jax.errors import ScemosError
 ENV_OVERRIDE = "SCEMOS_MITSUBA_VARIANT"
 PREFERENCE = ("cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
 PROBE_TIMEOUT_S = 180.0
+MIN_GOOD_LLVM = 17  # Dr.Jit aborts with LLVM 15/16; 19 is known to work here
+_LLVM_DIRS = ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib", "/usr/local/lib")
 
 # Renders an 8×8 image of one triangle; prints OK only if the pixels came back finite.
 _PROBE_SCRIPT = """
@@ -39,6 +43,27 @@ scene = mi.load_dict({
 image = np.array(mi.render(scene, spp=2))
 print("OK" if np.isfinite(image).all() and image.shape == (8, 8, 3) else "BAD")
 """
+
+
+def prefer_newest_llvm() -> str | None:
+    """Point Dr.Jit at the newest libLLVM ≥ 17 on the system unless DRJIT_LIBLLVM_PATH is already set.
+
+    Without this, Dr.Jit may load an older libLLVM it finds first (LLVM 15 on Debian 12) and the
+    fast variant would be ruled out although a good LLVM is installed (`apt-get install libllvm19`).
+    Returns the path in use, if any. Must run before Mitsuba initialises its LLVM backend.
+    """
+    if os.environ.get("DRJIT_LIBLLVM_PATH"):
+        return os.environ["DRJIT_LIBLLVM_PATH"]
+    found = []
+    for folder in _LLVM_DIRS:
+        for path in glob.glob(os.path.join(folder, "libLLVM-*.so*")) + glob.glob(os.path.join(folder, "libLLVM.so.*")):
+            match = re.search(r"libLLVM(?:-|\.so\.)(\d+)", os.path.basename(path))
+            if match and int(match.group(1)) >= MIN_GOOD_LLVM:
+                found.append((int(match.group(1)), path))
+    if not found:
+        return None
+    os.environ["DRJIT_LIBLLVM_PATH"] = max(found)[1]
+    return os.environ["DRJIT_LIBLLVM_PATH"]
 
 
 def probe_cache_path() -> str:
@@ -117,6 +142,7 @@ def installed_variants() -> list[str]:
 def select_variant(requested: str | None = None) -> str:
     """The variant to render with: `requested`, else $SCEMOS_MITSUBA_VARIANT, else the first that works
     of cuda_ad_rgb, llvm_ad_rgb, scalar_rgb. Raises ScemosError for an unknown variant name."""
+    prefer_newest_llvm()
     choice = requested or os.environ.get(ENV_OVERRIDE) or None
     installed = installed_variants()
     if choice is not None:
@@ -131,5 +157,6 @@ def select_variant(requested: str | None = None) -> str:
 
 def working_variants() -> list[str]:
     """All RGB variants of PREFERENCE that render here (probing as needed), best first."""
+    prefer_newest_llvm()
     installed = installed_variants()
     return [v for v in PREFERENCE if v in installed and variant_works(v)]

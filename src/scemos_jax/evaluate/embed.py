@@ -1,0 +1,43 @@
+"""Motion embeddings from the trained evaluator (W/evaluator), the features behind FID and diversity."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from scemos_jax.motion import features_from_joints
+
+
+class MotionEmbedder:
+    """`embed(motions, fps) -> (N, embed_dim)`: joints (T, 22, 3) -> normalised features, the first
+    `window` frames (zero-padded with a mask, as in training) -> the evaluator's motion embedding."""
+
+    def __init__(self, evaluator_workdir, stats):
+        from scemos_jax.generate.load import restore_variables
+        from scemos_jax.models.registry import build_evaluator
+        from scemos_jax.train.tasks import model_block
+
+        self.config, variables = restore_variables(evaluator_workdir, "evaluator")
+        self.model = build_evaluator(model_block(self.config))
+        self.window = int(self.config.data.window)
+        self.mean, self.std = np.asarray(stats.mean, np.float32), np.asarray(stats.std, np.float32)
+        params = {"params": variables["params"]}
+        self._encode = jax.jit(lambda x, m: self.model.apply(params, x, m, method=self.model.encode_motion))
+
+    def embed(self, motions, fps: float, batch: int = 32) -> np.ndarray:
+        rows, masks = [], []
+        for joints in motions:
+            f = (features_from_joints(np.asarray(joints, np.float64), fps)[0] - self.mean) / self.std
+            n = min(len(f), self.window)
+            x = np.zeros((self.window, f.shape[-1]), np.float32)
+            x[:n] = f[:n]
+            rows.append(x)
+            masks.append(np.arange(self.window) < n)
+        out = []
+        for i in range(0, len(rows), batch):  # fixed batch shape: one compile
+            x, m = np.stack(rows[i:i + batch]), np.stack(masks[i:i + batch])
+            fill = batch - len(x)
+            x = np.concatenate([x, np.zeros((fill,) + x.shape[1:], np.float32)])
+            m = np.concatenate([m, np.ones((fill, self.window), bool)])
+            out.append(np.asarray(self._encode(x, m))[:batch - fill])
+        return np.concatenate(out).astype(np.float64)

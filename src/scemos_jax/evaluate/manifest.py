@@ -1,0 +1,112 @@
+"""The evaluation manifest (DESIGN §7): the cases every method is run on, built once from the test split.
+
+W/manifest.json = {"format": "scemos-eval-manifest", "version": 1, "dataset": <dataset identity>,
+"split": "test", "fps": model fps, "params": {max_cases, max_frames, min_frames, seed}, "cases":
+[...], "hash": SHA-256 of the canonical JSON of everything else}. A case, one per test
+annotation (a random, seeded subset when there are more than max_cases, kept in dataset order):
+
+    id            "<sequence id>:<annotation index>"
+    scene, sequence, annotation
+    start         [x, z] metres: the ground-truth root at the annotation's first frame
+    yaw           radians: the ground-truth heading there
+    instructions  [text]
+    frames        model frames to generate: the annotation's length at the model rate, whole tokens,
+                  at most max_frames (cases shorter than min_frames are left out)
+    capture       [start, end) capture frames of the ground-truth motion (the reference row)
+    target        instance id of the target object or null; action: the annotation's action
+    seed          per-case sampling seed (params.seed + case index)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import pathlib
+
+import numpy as np
+
+from scemos_jax.configs import atomic_write_text
+from scemos_jax.errors import DataError, ScemosError
+
+FORMAT = "scemos-eval-manifest"
+VERSION = 1
+FRAMES_PER_TOKEN = 4
+
+
+def content_hash(manifest: dict) -> str:
+    body = {k: v for k, v in manifest.items() if k != "hash"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def build_manifest(root: str, fps: float, max_cases: int, max_frames: int, min_frames: int, seed: int) -> dict:
+    """The manifest of dataset `root` (deterministic: same dataset and params -> same bytes)."""
+    from scemos_jax.data import open_dataset
+    from scemos_jax.data.cache import dataset_identity
+    from scemos_jax.motion.heading import body_heading
+
+    ds = open_dataset(root)
+    if "test" not in ds.splits:
+        raise DataError(f"{root}: the dataset has no test split to evaluate on")
+    cases = []
+    for seq in sorted(ds.sequences(split="test"), key=lambda s: s.id):
+        joints = np.asarray(seq.joints, np.float64)
+        yaw = np.asarray(body_heading(joints))
+        for k, a in enumerate(seq.annotations):
+            frames = int(math.floor((a.end - a.start) * fps / seq.fps))
+            frames = min(frames - frames % FRAMES_PER_TOKEN, int(max_frames) - int(max_frames) % FRAMES_PER_TOKEN)
+            if frames < int(min_frames):
+                continue
+            cases.append({"id": f"{seq.id}:{k}", "scene": seq.scene_id, "sequence": seq.id, "annotation": k,
+                          "start": [round(float(joints[a.start, 0, 0]), 6), round(float(joints[a.start, 0, 2]), 6)],
+                          "yaw": round(float(yaw[a.start]), 6), "instructions": [a.text], "frames": frames,
+                          "capture": [int(a.start), int(a.end)], "target": a.target, "action": a.action})
+    if not cases:
+        raise DataError(f"{root}: no test annotation is at least {min_frames} model frames long")
+    if len(cases) > int(max_cases):
+        keep = np.sort(np.random.default_rng(int(seed)).choice(len(cases), int(max_cases), replace=False))
+        cases = [cases[i] for i in keep]
+    for i, c in enumerate(cases):
+        c["seed"] = int(seed) + i
+    manifest = {"format": FORMAT, "version": VERSION, "dataset": dataset_identity(root), "split": "test",
+                "fps": float(fps), "params": {"max_cases": int(max_cases), "max_frames": int(max_frames),
+                                              "min_frames": int(min_frames), "seed": int(seed)},
+                "cases": cases}
+    manifest["hash"] = content_hash(manifest)
+    return manifest
+
+
+def read_manifest(path) -> dict:
+    """Load and verify a manifest (format, version, content hash)."""
+    path = pathlib.Path(path)
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DataError(f"{path}: manifest not found") from None
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{path}: manifest is not valid JSON ({exc})") from None
+    if manifest.get("format") != FORMAT:
+        raise DataError(f"{path}: not an evaluation manifest (format {manifest.get('format')!r})")
+    if manifest.get("version") != VERSION:
+        raise DataError(f"{path}: manifest version {manifest.get('version')} (this code reads {VERSION})")
+    if manifest.get("hash") != content_hash(manifest):
+        raise DataError(f"{path}: manifest content does not match its hash (edited or corrupted)")
+    return manifest
+
+
+def manifest_for(path, root: str, fps: float, max_cases: int, max_frames: int, min_frames: int, seed: int) -> dict:
+    """The manifest at `path`, built there first when missing; refuses one made for other inputs."""
+    from scemos_jax.data.cache import dataset_identity
+
+    path = pathlib.Path(path)
+    params = {"max_cases": int(max_cases), "max_frames": int(max_frames), "min_frames": int(min_frames),
+              "seed": int(seed)}
+    if path.is_file():
+        manifest = read_manifest(path)
+        if manifest["dataset"] != dataset_identity(root) or manifest["params"] != params or manifest["fps"] != fps:
+            raise ScemosError(f"{path} was built for another dataset or other evaluate settings; "
+                              "delete it to build a new one (results are then not comparable with the old)")
+        return manifest
+    manifest = build_manifest(root, fps, max_cases, max_frames, min_frames, seed)
+    atomic_write_text(path, json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    return manifest
