@@ -9,7 +9,8 @@ joint with a child gets the minimal swing taking its child's rest offset onto th
 leaves get the identity. With the skeleton's own offsets FK(IK(p)) == p up to rounding.
 
 Array-namespace generic (see rotations.array_namespace): numpy in -> numpy out (float64 exact),
-jax in -> jax out (jit-able, differentiable).
+jax in -> jax out (jit-able, differentiable). Both walk the tree one level at a time; jax IK runs
+the levels in a `lax.scan` so the compiled graph holds one level's maths (compile time).
 """
 
 from __future__ import annotations
@@ -114,27 +115,20 @@ def inverse_kinematics(joints, offsets):
     _check_joints("inverse_kinematics joints", joints)
     _check_joints("inverse_kinematics offsets", offsets)
     offsets = offsets + xp.zeros_like(joints)
-    eye = xp.eye(3, dtype=joints.dtype) + xp.zeros_like(joints[..., 0, :, None])
+    if xp is not np:
+        return _inverse_kinematics_scan(joints, offsets), joints[..., 0, :]
+    eye = np.eye(3, dtype=joints.dtype) + np.zeros_like(joints[..., 0, :, None])
     world = [None] * NUM_JOINTS
     local = [eye] * NUM_JOINTS
-    left, right = _ROOT_ACROSS
-    # Hip offsets are relative to the pelvis, so their difference is the rest across vector.
-    rest_root = R.frame_from_two_vectors(offsets[..., left, :] - offsets[..., right, :], offsets[..., _ROOT_UP, :])
-    seen_root = R.frame_from_two_vectors(joints[..., left, :] - joints[..., right, :],
-                                         joints[..., _ROOT_UP, :] - joints[..., 0, :])
-    world[0] = local[0] = R.matmul(seen_root, R.transpose(rest_root))
+    root, spine3 = _branch_rotations(joints, offsets)
+    world[0] = local[0] = root
     for level in _LEVELS:
         for j in level:
             if not CHILDREN[j]:
                 world[j] = world[int(PARENTS[j])]  # leaves: identity local rotation
         if _SPINE3 in level:
-            a, b = _SPINE3_ACROSS
-            # Rest frame relative to spine3 itself: offsets of the collars and the neck from joint 9.
-            rest = R.frame_from_two_vectors(offsets[..., a, :] - offsets[..., b, :], offsets[..., _SPINE3_UP, :])
-            seen = R.frame_from_two_vectors(joints[..., a, :] - joints[..., b, :],
-                                            joints[..., _SPINE3_UP, :] - joints[..., _SPINE3, :])
-            world[_SPINE3] = R.matmul(seen, R.transpose(rest))
-            local[_SPINE3] = R.matmul(R.transpose(world[int(PARENTS[_SPINE3])]), world[_SPINE3])
+            world[_SPINE3] = spine3
+            local[_SPINE3] = R.matmul(R.transpose(world[int(PARENTS[_SPINE3])]), spine3)
         swing = [j for j in level if len(CHILDREN[j]) == 1]
         if not swing:
             continue
@@ -146,3 +140,62 @@ def inverse_kinematics(joints, offsets):
         for k, j in enumerate(swing):
             local[j], world[j] = level_local[..., k, :, :], level_world[..., k, :, :]
     return xp.stack(local, axis=-3), joints[..., 0, :]
+
+
+def _branch_rotations(joints, offsets):
+    """World rotations of the root and of spine3 (..., 3, 3): both follow from positions alone."""
+    a, b = _ROOT_ACROSS
+    root = R.matmul(
+        R.frame_from_two_vectors(joints[..., a, :] - joints[..., b, :], joints[..., _ROOT_UP, :] - joints[..., 0, :]),
+        R.transpose(R.frame_from_two_vectors(offsets[..., a, :] - offsets[..., b, :], offsets[..., _ROOT_UP, :])))
+    a, b = _SPINE3_ACROSS
+    spine3 = R.matmul(
+        R.frame_from_two_vectors(joints[..., a, :] - joints[..., b, :],
+                                 joints[..., _SPINE3_UP, :] - joints[..., _SPINE3, :]),
+        R.transpose(R.frame_from_two_vectors(offsets[..., a, :] - offsets[..., b, :], offsets[..., _SPINE3_UP, :])))
+    return root, spine3
+
+
+def _swing_schedule():
+    """Per tree level, the single-child joints padded to a common width: (joint, child, parent, slot).
+
+    Padding rows write to slot 22, a scratch row dropped at the end.
+    """
+    rows = []
+    for level in _LEVELS:
+        swing = [j for j in level if len(CHILDREN[j]) == 1]
+        if swing:
+            rows.append([(j, CHILDREN[j][0], int(PARENTS[j]), j) for j in swing])
+    width = max(len(r) for r in rows)
+    table = np.array([r + [(0, 0, 0, NUM_JOINTS)] * (width - len(r)) for r in rows], np.int32)
+    return table  # (levels, width, 4)
+
+
+_SWING_SCHEDULE = _swing_schedule()
+
+
+def _inverse_kinematics_scan(joints, offsets):
+    """jax IK: `lax.scan` over tree levels, so the compiled graph holds one level's swing maths."""
+    import jax
+    import jax.numpy as jnp
+
+    root, spine3 = _branch_rotations(joints, offsets)
+    lead = joints.shape[:-2]
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=joints.dtype), lead + (NUM_JOINTS + 1, 3, 3))
+    world = eye.at[..., 0, :, :].set(root).at[..., _SPINE3, :, :].set(spine3)
+    local = eye.at[..., 0, :, :].set(root)
+
+    def level(carry, row):
+        world, local = carry
+        joint, child, parent, slot = row[:, 0], row[:, 1], row[:, 2], row[:, 3]
+        parent_rot = jnp.take(world, parent, axis=-3)
+        bone = jnp.take(joints, child, axis=-2) - jnp.take(joints, joint, axis=-2)
+        swing = R.matrix_between(jnp.take(offsets, child, axis=-2), R.matvec(R.transpose(parent_rot), bone))
+        world = world.at[..., slot, :, :].set(R.matmul(parent_rot, swing))
+        local = local.at[..., slot, :, :].set(swing)
+        return (world, local), None
+
+    (world, local), _ = jax.lax.scan(level, (world, local), jnp.asarray(_SWING_SCHEDULE))
+    # Leaves keep the identity; spine3's local rotation is relative to its (now known) parent.
+    local = local.at[..., _SPINE3, :, :].set(R.matmul(R.transpose(world[..., int(PARENTS[_SPINE3]), :, :]), spine3))
+    return local[..., :NUM_JOINTS, :, :]
