@@ -40,6 +40,9 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.data.tokens_per_window = 20
     c.data.frames_per_token = 4
     c.data.bev_stride = 20  # tokens between BEV re-captures (a window)
+    c.data.bev_capture_stride = 10  # capture frames between cached BEV renders (a window uses the one at or before its start)
+    c.data.bev_spp = 4  # samples per pixel of cached BEV renders
+    c.data.cache_heightmaps = False  # True: ray-cast per-frame height maps once in `scemos prepare`
     c.data.bev_size = 224
     c.data.num_workers = 0  # grain worker processes (0: in-process)
     c.data.prefetch = 2

@@ -45,5 +45,4 @@ def get_config(arg=None):
         m.num_heads = 2
         m.dropout = 0.0
         c.data.text_len = 8
-        c.encoders.text_dim = 16
     return c

@@ -76,6 +76,5 @@ def get_config(arg=None):
         m.dropout = 0.0
         c.data.text_len = 8
         c.data.bev_size = 32
-        c.encoders.text_dim = 16
         c.encoders.bev_dim = 16
     return c

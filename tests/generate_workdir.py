@@ -31,11 +31,32 @@ def tiny_configs(data_root: str = ""):
     return {"tokenizer": vq, "planner": pl, "refiner": rf}
 
 
+def random_variables(abstract, seed: int):
+    """Seeded random values for every leaf of an abstract variable tree, without compiling the init:
+    LayerNorm/GroupNorm scales near 1, biases 0, cluster sizes 1, weights N(0, 1/fan_in)."""
+    rng = np.random.default_rng(seed)
+
+    def fill(path, leaf):
+        name = jax.tree_util.keystr(path)
+        shape, dtype = leaf.shape, leaf.dtype
+        if "scale" in name:
+            return (1.0 + 0.05 * rng.standard_normal(shape)).astype(dtype)
+        if "bias" in name:
+            return np.zeros(shape, dtype)
+        if "cluster_size" in name:
+            return np.ones(shape, dtype)
+        fan_in = int(np.prod(shape[:-1])) if len(shape) > 1 else 1
+        return (rng.standard_normal(shape) / np.sqrt(max(fan_in, 1))).astype(dtype)
+
+    return jax.tree_util.tree_map_with_path(fill, abstract)
+
+
 def write_train_workdir(config, workdir: pathlib.Path, seed: int) -> None:
-    """config.json + one checkpoint of freshly initialised variables, as `scemos train` lays them out."""
+    """config.json + one checkpoint of random variables, as `scemos train` lays them out."""
     task = get_task(config, data=synthetic_data({}, seed))
     batch = random_batch(task.batch_spec, 2, np.random.default_rng(seed))
-    variables = task.init_variables(jax.random.PRNGKey(seed), batch)
+    abstract = jax.eval_shape(task.init_variables, jax.random.PRNGKey(seed), batch)
+    variables = random_variables(abstract, seed)
     state = create_state(variables, make_optimizer(config.optimizer, int(config.total_steps)), seed)
     workdir.mkdir(parents=True, exist_ok=True)
     save_config(config, workdir)

@@ -11,6 +11,7 @@ import pytest
 from scemos_jax.errors import ScemosError
 from scemos_jax.models.losses import vqvae_loss
 from scemos_jax.models.vqvae import MotionVQVAE
+from models_fixtures import numpy_variables
 
 B, T, N, G = 2, 80, 20, 16
 TINY = dict(width=32, code_dim=16, codebook_size=64, depth=2, scene_grid=G, scene_voxel_widths=(4,), scene_cell_dim=16,
@@ -33,7 +34,7 @@ def motion():
 def built(repr_="heightmap", fusion="concat", causal=True):
     model = MotionVQVAE(**TINY, scene_repr=repr_, scene_fusion=fusion, causal=causal)
     x = jnp.zeros((B, T, 263))
-    variables = jax.jit(model.init)(jax.random.key(1), x, scene_for(repr_, jax.random.key(2)))
+    variables = numpy_variables(model, x, scene_for(repr_, jax.random.key(2)))
     decode = jax.jit(lambda v, c, s: model.apply(v, c, s, method=MotionVQVAE.decode))
     return model, variables, decode
 
@@ -42,18 +43,16 @@ def built(repr_="heightmap", fusion="concat", causal=True):
                                           ("heightmap", "cross_attention"), ("voxel", "concat"),
                                           ("voxel", "cross_attention"), ("none", "concat")])
 def test_shapes_dtypes_and_codes(motion, repr_, fusion):
-    model = MotionVQVAE(**TINY, scene_repr=repr_, scene_fusion=fusion)
+    model, variables, _ = built(repr_, fusion)
     scene = scene_for(repr_, jax.random.key(3))
 
     @jax.jit
-    def run(x, s):  # one compilation for init, forward, encode and decode
-        v = model.init(jax.random.key(1), x, s)
+    def run(v, x, s):  # one compilation for the forward, encode and decode
         recon, aux = model.apply(v, x, s)
         codes, zq = model.apply(v, x, method=MotionVQVAE.encode)
-        return v, recon, aux, codes, zq, model.apply(v, codes, s, method=MotionVQVAE.decode)
+        return recon, aux, codes, zq, model.apply(v, codes, s, method=MotionVQVAE.decode)
 
-    variables, recon, aux, codes, zq, from_codes = run(motion, scene)
-    assert set(variables) == {"params", "codebook"}
+    recon, aux, codes, zq, from_codes = run(variables, motion, scene)
     assert recon.shape == (B, T, 263) and recon.dtype == jnp.float32
     assert aux["codes"].shape == (B, N) and aux["codes"].dtype == jnp.int32
     assert np.isfinite(np.asarray(recon)).all()
@@ -104,6 +103,16 @@ def test_token_by_token_decoding_equals_window_decoding():
     np.testing.assert_allclose(np.concatenate(frames, axis=1), window, rtol=1e-5, atol=1e-5)
 
 
+def test_model_init_gives_the_documented_collections(motion):
+    model = MotionVQVAE(**TINY)
+    variables = jax.jit(model.init)(jax.random.key(1), motion, scene_for("heightmap", jax.random.key(2)))
+    assert set(variables) == {"params", "codebook"}
+    cb = variables["codebook"]["quantizer"]
+    assert cb["codebook"].shape == (64, 16) and cb["embed_sum"].shape == (64, 16)
+    np.testing.assert_array_equal(np.asarray(cb["cluster_size"]), np.ones(64))
+    assert set(variables["params"]) >= {"encoder", "decoder"}
+
+
 def test_bad_inputs_raise_clear_errors(motion):
     model, variables, _ = built("heightmap", "concat")
     with pytest.raises(ScemosError, match="scene shape"):
@@ -148,10 +157,10 @@ def test_vqvae_loss_falls_with_adam(motion):
 def test_paper_sized_vqvae_builds_and_runs_at_batch_2(motion):
     model = MotionVQVAE()  # width 512, K 1024, D 512, grid 32, concat, causal decoder
     maps = jnp.zeros((B, N, 32, 32))
-    shapes = jax.eval_shape(model.init, jax.random.key(0), motion, maps)
-    n_params = sum(p.size for p in jax.tree.leaves(shapes["params"]))
+    variables = numpy_variables(model, motion, maps)
+    n_params = sum(p.size for p in jax.tree.leaves(variables["params"]))
     print(f"paper VQ-VAE parameters: {n_params:,}")
-    assert shapes["codebook"]["quantizer"]["codebook"].shape == (1024, 512)
-    recon, aux = jax.jit(lambda x, s: model.apply(model.init(jax.random.key(0), x, s), x, s))(motion, maps)
+    assert variables["codebook"]["quantizer"]["codebook"].shape == (1024, 512)
+    recon, aux = jax.jit(model.apply)(variables, motion, maps)
     assert recon.shape == (B, T, 263) and np.isfinite(np.asarray(recon)).all()
     assert 15e6 < n_params < 40e6

@@ -127,3 +127,20 @@ def test_eval_iterator_pads_to_fixed_shapes(prepared):
     weights = np.concatenate([b["weight"] for b in batches])
     val_windows = len(pipeline.window_records(cache.MotionCache(cache.part_dir(config, "motion")), "val", 80, 4))
     assert weights.sum() == val_windows and len(weights) % 4 == 0
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_worker_processes_give_the_same_batches_and_resume(prepared):
+    """grain worker processes re-import scemos_jax and jax (tens of seconds on the shared 2 cores)."""
+    _, config = prepared
+    workers = tiny_config("vqvae", str(config.data.root), "--config.data.num_workers=1")
+    a, b = pipeline.make_train_iterator(workers, "vqvae", 4), pipeline.make_train_iterator(config, "vqvae", 4)
+    for x, y in zip(_take(a, 2), _take(b, 2)):
+        np.testing.assert_array_equal(x["heightmap"], y["heightmap"])
+    state = a.get_state()
+    expected = _take(a, 2)
+    resumed = pipeline.make_train_iterator(workers, "vqvae", 4)
+    resumed.set_state(state)
+    for x, y in zip(expected, _take(resumed, 2)):
+        np.testing.assert_array_equal(x["motion"], y["motion"])

@@ -13,12 +13,13 @@ import json
 import os
 import pathlib
 import sys
-import tempfile
 from typing import Any, Iterable
 
 import ml_collections
 
 from scemos_jax.errors import ScemosError
+# Re-exported: evaluate/, pipeline/ and train/ import it from here.
+from scemos_jax.io_utils import atomic_write_text  # noqa: F401
 
 CONFIG_FILENAME = "config.json"
 
@@ -145,23 +146,6 @@ def apply_overrides(config: ml_collections.ConfigDict, overrides: Iterable[str])
 def config_to_json(config: ml_collections.ConfigDict) -> str:
     """A stable JSON text of the config (sorted keys; tuples become lists)."""
     return json.dumps(config.to_dict(), indent=2, sort_keys=True, default=str)
-
-
-def atomic_write_text(path: os.PathLike, text: str) -> None:
-    """Write `text` to `path` via a temporary file and rename, so readers never see half a file."""
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def save_config(config: ml_collections.ConfigDict, workdir: os.PathLike) -> pathlib.Path:

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 
 from scemos_jax.errors import ScemosError
+from scemos_jax.io_utils import atomic_path
 
 NAME = "bev"
 HELP = "render a scene's bird's-eye view with the start marked (a PNG)"
@@ -48,15 +47,7 @@ def run(args) -> int:
     scene = open_dataset(args.data).scene(args.scene_id)
     image = render_bev(scene, start, math.radians(args.yaw), size=args.size, ceiling_cut=args.ceiling_cut,
                        spp=args.spp, seed=args.seed, variant=args.variant)
-    out_dir = os.path.dirname(os.path.abspath(args.out))
-    os.makedirs(out_dir, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".bev.", suffix=".png")
-    os.close(fd)
-    try:
+    with atomic_path(args.out) as tmp:
         iio.imwrite(tmp, image, extension=".png")
-        os.replace(tmp, args.out)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
     print(f"wrote {args.out} ({args.size}x{args.size})")
     return 0

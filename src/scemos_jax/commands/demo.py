@@ -6,9 +6,10 @@ whose outputs already exist are skipped, so a second `make demo` is fast.
 
 from __future__ import annotations
 
-import json
 import os
 import time
+
+from scemos_jax.io_utils import atomic_write_json
 
 NAME = "demo"
 HELP = "make a small procedural dataset, validate it and render previews (runs/demo)"
@@ -55,8 +56,6 @@ def run(args) -> int:
             _step(f"preview {seq.id}", ["preview", data, "--sequence", seq.id, "--out", path, "--max-seconds", "20"])
         written.append(path)
     summary = {"dataset": data, "previews": written}
-    with open(os.path.join(out, "demo.json.tmp"), "w") as f:
-        json.dump(summary, f, indent=2, sort_keys=True)
-    os.replace(os.path.join(out, "demo.json.tmp"), os.path.join(out, "demo.json"))
+    atomic_write_json(os.path.join(out, "demo.json"), summary, indent=2)
     print("\nDemo outputs:\n  " + "\n  ".join([data] + written))
     return 0

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from scemos_jax.errors import ScemosError
-from scemos_jax.generate.loop import RecursiveLoop
+from scemos_jax.generate.loop import RecursiveLoop, static_key
 from scemos_jax.generate.sampling import Sampling
 from scemos_jax.generate.sensing import BatchHeightMaps, BevRenderers
 from scemos_jax.generate.start import free_start
@@ -56,13 +56,16 @@ class GeneratedMotion:
     yaw: float
 
 
-_LOOPS: dict = {}  # (id(models), sampling, batch, bev_every, no_cache) -> RecursiveLoop: compile once
+_LOOPS: dict = {}  # compiled loops, so repeated calls with the same shapes never recompile
+_MAX_LOOPS = 8
 
 
 def get_loop(models: Any, sampling: Sampling, batch: int, bev_every: int | None, no_cache: bool) -> RecursiveLoop:
-    key = (id(models), sampling, int(batch), bev_every, bool(no_cache))
-    if key not in _LOOPS:
-        _LOOPS.clear() if len(_LOOPS) > 8 else None
+    """The compiled loop for (models, batch, static sampling choices, bev_every, no_cache)."""
+    key = (id(models), static_key(sampling), int(batch), bev_every, bool(no_cache))
+    if key not in _LOOPS or _LOOPS[key].m is not models:
+        if len(_LOOPS) >= _MAX_LOOPS:
+            _LOOPS.pop(next(iter(_LOOPS)))
         _LOOPS[key] = RecursiveLoop(models, sampling, batch, bev_every=bev_every, no_cache=no_cache)
     return _LOOPS[key]
 
@@ -104,9 +107,11 @@ _REFINERS: dict = {}
 
 
 def _refiner_fn(models: Any):
-    if id(models) not in _REFINERS:
-        _REFINERS[id(models)] = jax.jit(lambda p, x: models.refiner.apply({"params": p}, x))
-    return _REFINERS[id(models)]
+    held = _REFINERS.get(id(models))
+    if held is None or held[0] is not models:
+        _REFINERS.clear()
+        held = _REFINERS[id(models)] = (models, jax.jit(lambda p, x: models.refiner.apply({"params": p}, x)))
+    return held[1]
 
 
 def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None, yaws: Any = None, *,
@@ -182,7 +187,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
         result = loop.run(texts=encoded, heights=heights,
                           render_bev=lambda i, xz, yaw: renderers.render(scene_of[i], xz, yaw, seed=BEV_SEED),
                           encode_bev=encode_bev, starts=start_xz, yaws=start_yaw, n_tokens=n_tokens, seed=seed,
-                          stop_at_end=stop_at_end,
+                          sampling=sampling, stop_at_end=stop_at_end,
                           map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),
                           forced_tokens=None if teacher_tokens is None else np.asarray(teacher_tokens, np.int32),
                           progress=progress)

@@ -75,10 +75,16 @@ def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: fl
     return np.stack([x, z, yaw], axis=1), frames[:, -1, :3].astype(np.float64)
 
 
-class RecursiveLoop:
-    """Holds the jitted planner/decoder steps for one (models, sampling, batch size).
+def static_key(sampling: Sampling) -> tuple:
+    """The sampling choices that change the compiled program."""
+    return (sampling.guided, sampling.is_greedy, int(sampling.top_k))
 
-    models: a `generate.load.Models`. no_cache: re-run the planner's whole prefix per token (the
+
+class RecursiveLoop:
+    """Holds the jitted planner/decoder steps for one (models, batch size, static sampling choices).
+
+    models: a `generate.load.Models`. sampling: only its static parts (guided, greedy, top_k) shape
+    the compiled program; the temperature and guidance scale are given to `run`. no_cache: re-run the planner's whole prefix per token (the
     benchmark's comparison). bev_every: tokens between BEV re-captures (default: models.bev_every).
     """
 
@@ -136,7 +142,8 @@ class RecursiveLoop:
     # ------------------------------------------------------------------ host loop
 
     def run(self, *, texts: list, heights: Any, render_bev: Callable, encode_bev: Callable | None,
-            starts: np.ndarray, yaws: np.ndarray, n_tokens: int, seed: int, stop_at_end: bool = True,
+            starts: np.ndarray, yaws: np.ndarray, n_tokens: int, seed: int, sampling: Sampling,
+            stop_at_end: bool = True,
             map_poses: np.ndarray | None = None, forced_tokens: np.ndarray | None = None,
             progress: bool = False) -> LoopResult:
         """texts: K instructions of B strings each, already encoded: list of (features (B, Lt, D),
@@ -154,8 +161,10 @@ class RecursiveLoop:
                 raise ScemosError(f"{name} must cover {b} motions x {n_tokens} tokens, got {np.shape(a)}")
         timing = dict.fromkeys(("token_loop_s", "heightmap_s", "bev_render_s", "bev_encode_s"), 0.0)
         mean, std = np.asarray(m.stats.mean, np.float64), np.asarray(m.stats.std, np.float64)
-        scale = jnp.float32(self.sampling.cfg_scale)
-        temperature = jnp.float32(self.sampling.temperature)
+        if static_key(sampling) != static_key(self.sampling):
+            raise ScemosError("this loop was compiled for other static sampling choices (guidance, greedy, top_k)")
+        scale = jnp.float32(sampling.cfg_scale)
+        temperature = jnp.float32(sampling.temperature)
         key = jax.random.PRNGKey(int(seed))
         pose = np.concatenate([np.asarray(starts, np.float64), np.asarray(yaws, np.float64)[:, None]], axis=1)
         pending = np.zeros((b, 3))

@@ -164,7 +164,7 @@ class MotionVQVAE(nn.Module):
                  train: bool = False) -> tuple[jax.Array, dict[str, Any]]:
         """Reconstruct motion: (B, T, 263) -> ((B, T, 263), aux {"codes", "commit_loss", "perplexity", "usage"})."""
         self._check_motion(x)
+        check_scene_input(scene, self.scene_repr, self.scene_grid, x.shape[1] // self.frames_per_token)
         z_q, codes, aux = self.quantizer(self.encoder(x), self._token_mask(mask), train=train)
-        check_scene_input(scene, self.scene_repr, self.scene_grid, z_q.shape[1])
         recon = self.decoder(z_q, self.scene_encoder(scene))
         return recon, {**aux, "codes": codes}

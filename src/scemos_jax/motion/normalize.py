@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
+import zipfile
 from typing import Iterable
 
 import jax
 import numpy as np
 
 from scemos_jax.errors import DataError
+from scemos_jax.io_utils import atomic_save_npz
 from scemos_jax.motion import layout
 
 MIN_STD = 1e-6
@@ -83,19 +84,8 @@ def compute_stats(feature_arrays: Iterable[np.ndarray]) -> NormStats:
 
 def save_stats(path, stats: NormStats) -> None:
     """Write stats to `path` (.npz with mean, std, layout_version) atomically."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".stats-", suffix=".npz.tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, mean=np.asarray(stats.mean, np.float32), std=np.asarray(stats.std, np.float32),
-                     layout_version=np.int64(layout.FEATURE_LAYOUT_VERSION))
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_save_npz(path, {"mean": np.asarray(stats.mean, np.float32), "std": np.asarray(stats.std, np.float32),
+                           "layout_version": np.int64(layout.FEATURE_LAYOUT_VERSION)})
 
 
 def load_stats(path) -> NormStats:
@@ -106,7 +96,7 @@ def load_stats(path) -> NormStats:
             arrays = {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise DataError(f"{path}: normalisation statistics not found") from None
-    except Exception as e:  # a truncated or foreign file
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # a truncated or foreign file
         raise DataError(f"{path}: not a readable .npz of normalisation statistics ({e})") from None
     missing = {"mean", "std", "layout_version"} - set(arrays)
     if missing:

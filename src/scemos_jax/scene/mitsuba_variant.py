@@ -15,9 +15,9 @@ import os
 import re
 import subprocess
 import sys
-import tempfile
 
 from scemos_jax.errors import ScemosError
+from scemos_jax.io_utils import atomic_write_json
 
 ENV_OVERRIDE = "SCEMOS_MITSUBA_VARIANT"
 PREFERENCE = ("cuda_ad_rgb", "llvm_ad_rgb", "scalar_rgb")
@@ -89,11 +89,7 @@ def _read_cache() -> dict:
 def _write_cache(data: dict) -> None:
     path = probe_cache_path()
     try:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".mitsuba_probe.", suffix=".json")
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1, sort_keys=True)
-        os.replace(tmp, path)
+        atomic_write_json(path, data)
     except OSError:
         pass  # a read-only home only costs a re-probe next time
 

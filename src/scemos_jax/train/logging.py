@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 import jax
 
-from scemos_jax.configs import atomic_write_text
+from scemos_jax.io_utils import atomic_path, atomic_write_text
 
 METRICS_FILENAME = "metrics.jsonl"
 ENVIRONMENT_FILENAME = "environment.json"
@@ -64,10 +64,6 @@ def environment_info(mesh) -> dict[str, Any]:
     }
 
 
-def _to_float(v) -> float:
-    return float(v)
-
-
 class MetricsLogger:
     """Appends records to metrics.jsonl and TensorBoard; process 0 only."""
 
@@ -92,7 +88,7 @@ class MetricsLogger:
 
     def log(self, step: int, metrics: Mapping[str, Any]) -> dict:
         record = {"step": int(step)}
-        record.update({k: _to_float(v) for k, v in metrics.items()})
+        record.update({k: float(v) for k, v in metrics.items()})
         if not self.enabled:
             return record
         # json cannot write NaN portably; a diverged value is logged as a string.
@@ -146,9 +142,10 @@ def plot_metrics(workdir: str | os.PathLike) -> list[pathlib.Path]:
         ax.set_title(f"{pathlib.Path(workdir).name}: {key}")
         fig.tight_layout()
         path = out_dir / f"{key.replace('/', '_')}.png"
-        tmp = out_dir / f".{path.name}.tmp.png"
-        fig.savefig(tmp)
-        plt.close(fig)
-        os.replace(tmp, path)
+        try:
+            with atomic_path(path) as tmp:
+                fig.savefig(tmp)
+        finally:
+            plt.close(fig)
         written.append(path)
     return written

@@ -21,7 +21,7 @@ def batch_spec(config) -> dict:
             "loss_mask": ((n,), np.float32), "text": ((lt, int(config.encoders.text_dim)), np.float32),
             "text_mask": ((lt,), np.bool_)}
     if config.encoders.bev == "cnn":
-        spec["bev_image"] = ((int(config.data.bev_size),) * 2 + (3,), np.float32)
+        spec["bev_image"] = ((int(config.data.bev_size),) * 2 + (3,), np.uint8, 256)
     else:
         spec["bev"] = ((int(config.model.num_bev_tokens), int(config.encoders.bev_dim)), np.float32)
     return spec

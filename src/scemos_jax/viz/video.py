@@ -7,6 +7,7 @@ import os
 import numpy as np
 
 from scemos_jax.errors import ScemosError
+from scemos_jax.io_utils import atomic_path
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -27,14 +28,15 @@ class VideoWriter:
             raise ScemosError(f"{path}: fps must be positive, got {fps}")
         self.fps = float(fps)
         self.frames = 0
-        head, tail = os.path.split(self.path)
-        self._tmp = os.path.join(head, f".{tail}.tmp-{os.getpid()}{self.suffix}")
+        self._target = None   # the atomic_path context: its temporary file replaces `path` on success
+        self._tmp = None
         self._writer = None
 
     def __enter__(self) -> "VideoWriter":
         import imageio.v2 as imageio
 
-        os.makedirs(os.path.dirname(self.path), exist_ok=True)
+        self._target = atomic_path(self.path)
+        self._tmp = self._target.__enter__()
         if self.suffix == ".mp4":
             self._writer = imageio.get_writer(self._tmp, format="FFMPEG", mode="I", fps=self.fps,
                                               codec="libx264", pixelformat="yuv420p", quality=7,
@@ -55,11 +57,10 @@ class VideoWriter:
     def __exit__(self, exc_type, exc, tb) -> bool:
         try:
             self._writer.close()
-        finally:
-            if exc_type is None and self.frames > 0:
-                os.replace(self._tmp, self.path)
-            elif os.path.exists(self._tmp):
-                os.remove(self._tmp)
-        if exc_type is None and self.frames == 0:
-            raise ScemosError(f"{self.path}: no frames to write")
+            if exc_type is None and self.frames == 0:
+                raise ScemosError(f"{self.path}: no frames to write")
+        except BaseException as e:
+            self._target.__exit__(type(e), e, e.__traceback__)
+            raise
+        self._target.__exit__(exc_type, exc, tb)
         return False

@@ -34,6 +34,7 @@ from scemos_jax.data.importers.trumans_layout import (
 from scemos_jax.data.types import Annotation
 from scemos_jax.data.writer import DatasetWriter, write_json, write_npz
 from scemos_jax.errors import DataError
+from scemos_jax.io_utils import atomic_path
 
 # Bump when the staged files change meaning, so an old staging folder is never reused.
 STAGING_VERSION = 1
@@ -156,9 +157,8 @@ def _staging_folder(out: str, settings: dict) -> str:
 
 
 def _atomic_json(path: str, obj) -> None:
-    tmp = path + ".tmp"
-    write_json(tmp, obj)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        write_json(tmp, obj)
 
 
 def _stage_segment(release, seg, k: int, spans: list, smplx, staging: str) -> None:
@@ -179,8 +179,8 @@ def _stage_segment(release, seg, k: int, spans: list, smplx, staging: str) -> No
                        "annotations": [list(s) for s in spans_on_piece(spans, piece)],
                        "placement": {n: m[piece.local_start].tolist() for n, m in poses.items()}})
     path = os.path.join(staging, "segments", f"{k:06d}")
-    write_npz(path + ".npz.tmp", arrays)
-    os.replace(path + ".npz.tmp", path + ".npz")
+    with atomic_path(path + ".npz") as tmp:
+        write_npz(tmp, arrays)
     _atomic_json(path + ".json", {"segment": seg.name, "scene_index": seg.scene_index, "pieces": pieces})
 
 

@@ -1,0 +1,29 @@
+"""`scemos evaluate --workdir W [--out report.json]`: score a pipeline workdir on its manifest."""
+
+from __future__ import annotations
+
+NAME = "evaluate"
+HELP = "generate for every manifest case, compute every metric, write report.json and report.md"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--workdir", required=True, help="a pipeline workdir (scemos pipeline)")
+    parser.add_argument("--out", default=None, help="report path (default W/report.json; report.md beside it)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    import pathlib
+
+    from scemos_jax import configs
+    from scemos_jax.evaluate.runner import evaluate_workdir
+
+    workdir = pathlib.Path(args.workdir)
+    config = configs.config_from_workdir(workdir)  # the pipeline config W remembers
+    configs.apply_overrides(config, getattr(args, "config_overrides", []))
+    if "evaluate" not in config:
+        raise configs.ScemosError(f"{workdir}/config.json is not a pipeline config (run `scemos pipeline` first)")
+    report = evaluate_workdir(workdir, config, out=args.out, progress=not args.no_progress)
+    out = args.out or str(workdir / "report.json")
+    print(f"report written to {out} ({report['manifest']['num_cases']} cases)")
+    return 0

@@ -1,0 +1,58 @@
+"""The evaluation manifest: deterministic, versioned, content-hashed, refused when stale."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from pipeline_fixtures import write_long_dataset
+from scemos_jax.errors import DataError, ScemosError
+from scemos_jax.evaluate.manifest import VERSION, build_manifest, content_hash, manifest_for, read_manifest
+
+
+@pytest.fixture(scope="session")
+def long_data(tmp_path_factory):
+    return write_long_dataset(tmp_path_factory.mktemp("manifest") / "data")
+
+
+def test_manifest_cases_come_from_the_test_split(long_data):
+    m = build_manifest(long_data, 10.0, max_cases=8, max_frames=80, min_frames=16, seed=3)
+    assert m["version"] == VERSION and m["split"] == "test"
+    [case] = m["cases"]  # room_c holds one test sequence with one annotation
+    assert case["scene"] == "room_c" and case["sequence"] == "c_walk" and case["instructions"] == ["walk away from the sofa"]
+    assert case["frames"] == 80 and case["frames"] % 4 == 0  # 200 frames at 20 fps = 100 at 10 fps, capped
+    assert case["start"] == pytest.approx([4.5, 3.5], abs=0.02) and case["seed"] == 3
+    assert set(case) == {"id", "scene", "sequence", "annotation", "start", "yaw", "instructions", "frames",
+                         "capture", "target", "action", "seed"}
+
+
+def test_manifest_is_deterministic_and_hashed(long_data, tmp_path):
+    a = build_manifest(long_data, 10.0, 8, 80, 16, 0)
+    b = build_manifest(long_data, 10.0, 8, 80, 16, 0)
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    assert a["hash"] == content_hash(a)
+    assert build_manifest(long_data, 10.0, 8, 40, 16, 0)["hash"] != a["hash"]
+    path = tmp_path / "manifest.json"
+    first = manifest_for(path, long_data, 10.0, 8, 80, 16, 0)
+    assert manifest_for(path, long_data, 10.0, 8, 80, 16, 0) == first  # read back, not rebuilt
+    with pytest.raises(ScemosError, match="other evaluate settings"):
+        manifest_for(path, long_data, 10.0, 4, 80, 16, 0)
+
+
+def test_tampered_or_newer_manifest_is_refused(long_data, tmp_path):
+    path = tmp_path / "manifest.json"
+    m = manifest_for(path, long_data, 10.0, 8, 80, 16, 0)
+    edited = dict(m, cases=[dict(m["cases"][0], frames=40)])
+    path.write_text(json.dumps(edited))
+    with pytest.raises(DataError, match="does not match its hash"):
+        read_manifest(path)
+    newer = dict(m, version=VERSION + 1)
+    path.write_text(json.dumps(newer))
+    with pytest.raises(DataError, match="version"):
+        read_manifest(path)
+
+
+def test_too_short_cases_are_left_out(long_data):
+    with pytest.raises(DataError, match="no test annotation"):
+        build_manifest(long_data, 10.0, 8, 80, min_frames=120, seed=0)

@@ -1,0 +1,59 @@
+"""The report: Table 1 rows carry exactly the metric names, report.json/.md are written atomically."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from generate_workdir import walking_stats, write_train_workdir
+from pipeline_fixtures import write_long_dataset
+from scemos_jax.configs import load_config
+from scemos_jax.data import open_dataset
+from scemos_jax.evaluate.embed import MotionEmbedder
+from scemos_jax.evaluate.manifest import build_manifest
+from scemos_jax.evaluate.report import write_report
+from scemos_jax.evaluate.runner import TABLE1_METRICS, SceneCache, ground_truth_motions, score_row
+
+
+@pytest.fixture(scope="session")
+def scored(tmp_path_factory):
+    base = tmp_path_factory.mktemp("report")
+    root = write_long_dataset(base / "data")
+    evaluator = load_config("experiments/evaluator.py:tiny", ["--config.encoders.text_dim=384"])
+    write_train_workdir(evaluator, base / "evaluator", seed=0)  # random weights, real checkpoint
+    embedder = MotionEmbedder(base / "evaluator", walking_stats())
+    ds = open_dataset(root)
+    cases = build_manifest(root, 10.0, 8, 80, 16, 0)["cases"]
+    cases = cases * 4  # four copies: enough embeddings for the ground-truth halves
+    gt = ground_truth_motions(ds, cases, 10.0)
+    emb = embedder.embed(gt, 10.0)
+    row = score_row(gt, emb, embedder, cases, SceneCache(ds, 0.05), 10.0)
+    return base, row, emb
+
+
+def test_row_has_exactly_the_metric_names(scored):
+    _, row, _ = scored
+    assert set(row) == set(TABLE1_METRICS) | {"counts"}
+    assert row["fid"] == pytest.approx(0.0, abs=1e-6)  # the set compared with itself
+    assert row["contact"] is None and row["goal_reach"] is None  # walking cases, no target
+    # c_walk's straight line crosses the 0.75 m table of the fixture room: its legs go through it
+    assert 0.0 < row["penetration_mean_cm"] < row["penetration_max_cm"] <= 75.0
+    assert row["counts"]["cases"] == 4
+
+
+def test_report_files(scored):
+    base, row, _ = scored
+    report = {"dataset": {"name": "long", "source": "hand-made", "identity": "x", "root": "r", "split": "test"},
+              "encoders": {"text": {"name": "minilm", "pretrained": True, "checkpoint": ""},
+                           "bev": {"name": "cnn", "pretrained": False, "checkpoint": ""}},
+              "seeds": {"config": 0, "evaluate": 0, "cases": [0]}, "commit": None,
+              "manifest": {"version": 1, "hash": "ab" * 32, "num_cases": 4}, "fps": 10.0,
+              "table1": {"ground truth": row}, "table2": {"tok": {"mpjpe_mm": 1.0, "mpjve_mm": 2.0,
+                                                                  "penetration_mean_cm": 0.0, "penetration_max_cm": 0.0}},
+              "notes": ["a note"]}
+    write_report(report, base / "report.json")
+    assert json.loads((base / "report.json").read_text())["table1"]["ground truth"]["pfc"] == row["pfc"]
+    md = (base / "report.md").read_text()
+    assert "| ground truth |" in md and "| tok | 1 | 2 |" in md and "a note" in md

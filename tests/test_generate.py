@@ -1,0 +1,194 @@
+"""The recursive generation loop with tiny random-weight models (workdir written by the real
+checkpoint code): shapes, window-decoding equality, online height maps, determinism, guidance."""
+
+from __future__ import annotations
+
+import sys
+import pathlib
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trimesh
+
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+import generate_workdir as gw  # noqa: E402
+
+from scemos_jax.errors import DataError, ScemosError  # noqa: E402
+from scemos_jax.generate import generate, load_models  # noqa: E402
+from scemos_jax.generate.sampling import guided_logits, top_k_filter  # noqa: E402
+from scemos_jax.generate.sensing import BatchHeightMaps  # noqa: E402
+from scemos_jax.models.vqvae import MotionVQVAE  # noqa: E402
+from scemos_jax.motion import MotionOrigin, trajectory_from_features  # noqa: E402
+from scemos_jax.scene.heightmap import HeightMapSampler  # noqa: E402
+
+FRAMES = 40            # 10 tokens: inside one decoder window and one BEV chunk
+TEXTS = ["walk to the sofa", "sit down on it"]
+STARTS = np.array([[4.0, 4.0], [3.0, 5.0]])
+YAWS = np.array([0.3, -1.0])
+
+
+def floor(size=8.0, boxes=()):
+    """A floor [0, size]² at y = 0 plus boxes (centre x, z, half-size, height), coloured grey."""
+    parts = [trimesh.creation.box((size, 0.02, size), trimesh.transformations.translation_matrix((size / 2, -0.01, size / 2)))]
+    for cx, cz, half, h in boxes:
+        parts.append(trimesh.creation.box((2 * half, h, 2 * half), trimesh.transformations.translation_matrix((cx, h / 2, cz))))
+    mesh = trimesh.util.concatenate(parts)
+    mesh.visual.face_colors = np.array([180, 180, 180, 255], np.uint8)
+    return mesh
+
+
+@pytest.fixture(scope="session")
+def workdir(tmp_path_factory):
+    return gw.write_tiny_workdir(tmp_path_factory.mktemp("gen") / "W")
+
+
+@pytest.fixture(scope="session")
+def models(workdir):
+    return load_models(workdir, text_encoder=gw.HashedTextEncoder())
+
+
+@pytest.fixture(scope="session")
+def room():
+    return floor(boxes=[(1.0, 1.0, 0.4, 0.5)])
+
+
+def run(models, scenes, **kw):
+    args = dict(frames=FRAMES, seed=0, cfg_scale=2.0, temperature=1.0, top_k=0, stop_at_end=False)
+    args.update(kw)
+    n = len(scenes)
+    return generate(models, scenes, [TEXTS] * n, STARTS[:n], YAWS[:n], **args)
+
+
+@pytest.fixture(scope="session")
+def motions(models, room):
+    return run(models, [room, room])
+
+
+def test_loop_returns_finite_joints_of_the_right_length(motions, models):
+    assert len(motions) == 2
+    for m in motions:
+        assert m.joints.shape == (FRAMES, 22, 3) and np.isfinite(m.joints).all()
+        assert m.fps == models.fps and m.texts == TEXTS and len(m.tokens) == FRAMES // 4
+        assert m.heightmaps.shape == (FRAMES // 4, models.grid, models.grid)
+        assert m.spans == [(0, FRAMES // 2), (FRAMES // 2, FRAMES)]  # two chained instructions share the budget
+        assert (m.tokens >= 0).all() and (m.tokens < models.codebook_size).all()
+    np.testing.assert_allclose(motions[0].joints[0, 0, [0, 2]], STARTS[0], atol=1e-5)
+    for key in ("token_loop_s", "heightmap_s", "bev_render_s", "bev_encode_s", "refiner_s", "total_s"):
+        assert motions[0].timing[key] >= 0
+
+
+def test_token_by_token_decoding_equals_window_decoding(models, room):
+    [m] = run(models, [room], refine=False)
+    out = models.vqvae.apply(models.vqvae_vars, jnp.asarray(m.tokens[None]), jnp.asarray(m.heightmaps[None]),
+                             method=MotionVQVAE.decode)
+    si = np.asarray(out[0], np.float64) * models.stats.std + models.stats.mean
+    np.testing.assert_allclose(m.features, si, rtol=1e-4, atol=1e-4)
+
+
+def test_sliding_window_beyond_one_window(models, room):
+    n = models.window_tokens + 3
+    [m] = run(models, [room], frames=4 * n, refine=False, bev_every=models.window_tokens)
+    assert len(m.tokens) == n
+    out = models.vqvae.apply(models.vqvae_vars, jnp.asarray(m.tokens[None, -models.window_tokens:]),
+                             jnp.asarray(m.heightmaps[None, -models.window_tokens:]), method=MotionVQVAE.decode)
+    si = np.asarray(out[0, -4:], np.float64) * models.stats.std + models.stats.mean
+    np.testing.assert_allclose(m.features[-4:], si, rtol=1e-4, atol=1e-4)
+
+
+def test_maps_are_read_at_the_generated_roots(models, room):
+    [m] = run(models, [room], refine=False)
+    origin = MotionOrigin(x=np.float64(STARTS[0, 0]), z=np.float64(STARTS[0, 1]), yaw=np.float64(YAWS[0]))
+    yaw, root = trajectory_from_features(m.features.astype(np.float64), origin, models.fps)
+    ends = np.arange(len(m.tokens)) * 4 - 1  # token t's map: the last frame of token t-1 (token 0: frame 0)
+    ends[0] = 0
+    np.testing.assert_allclose(m.map_poses[:, 0], root[ends, 0], atol=1e-4)
+    np.testing.assert_allclose(m.map_poses[:, 1], root[ends, 2], atol=1e-4)
+    np.testing.assert_allclose(np.cos(m.map_poses[:, 2] - yaw[ends]), 1.0, atol=1e-6)
+    sampler = HeightMapSampler(room, models.grid, models.radius, models.ceiling_cut)
+    np.testing.assert_allclose(m.heightmaps, sampler.sample(m.map_poses[:, :2], m.map_poses[:, 2]), atol=1e-6)
+
+
+def test_a_box_put_under_the_path_reaches_the_decoder(models):
+    flat = floor()
+    [a] = run(models, [flat], refine=False)
+    x, z = a.map_poses[5, :2]
+    boxed = floor(boxes=[(x, z, 0.1, 0.4)])
+    [b] = run(models, [boxed], refine=False)
+    sees = np.flatnonzero(b.heightmaps.max(axis=(1, 2)) > 0.39)
+    assert len(sees) and sees[0] <= 5  # the map at the generated root of token <= 5 shows the box
+    first = sees[0]
+    np.testing.assert_array_equal(b.tokens[:first], a.tokens[:first])  # identical until the box is seen
+    assert np.allclose(a.heightmaps.max(), 0.0, atol=1e-6)
+
+
+def test_deterministic_per_seed(models, room, motions):
+    again = run(models, [room, room])
+    for m, n in zip(motions, again):
+        np.testing.assert_array_equal(m.tokens, n.tokens)
+        np.testing.assert_array_equal(m.joints, n.joints)
+    other = run(models, [room, room], seed=1)
+    assert any(not np.array_equal(m.tokens, n.tokens) for m, n in zip(motions, other))
+
+
+def _full_forward_logits(models, motion, room, text_k=0, drop=False):
+    """Planner logits without a cache, for the first chunk: inputs [BOS, z_0, ..., z_{n-2}]."""
+    from scemos_jax.scene.bev import BevRenderer
+
+    image = BevRenderer(room, size=models.bev_size, ceiling_cut=models.ceiling_cut).render(motion.start, motion.yaw, seed=0)
+    text, mask = models.text_encoder.encode([motion.texts[text_k]], max_length=models.text_len)
+    n = FRAMES // 8  # the first instruction's tokens
+    seq = np.concatenate([[models.codebook_size + 2], motion.tokens[: n - 1]])[None].astype(np.int32)
+    d = jnp.asarray([drop])
+    return np.asarray(models.planner.apply({"params": models.planner_params}, jnp.asarray(seq), jnp.asarray(text),
+                                           jnp.asarray(mask), jnp.asarray(image[None]), d, d))[0]
+
+
+def test_guided_tokens_match_a_cache_free_forward_pass(models, room):
+    [m] = run(models, [room], temperature=1e-4)
+    cond = _full_forward_logits(models, m, room)
+    uncond = _full_forward_logits(models, m, room, drop=True)
+    guided = np.asarray(guided_logits(cond, uncond, 2.0))
+    np.testing.assert_array_equal(m.tokens[: FRAMES // 8], guided[:, : models.codebook_size].argmax(-1))
+
+
+def test_cfg_scale_one_is_the_conditional_branch(models, room):
+    [m] = run(models, [room], cfg_scale=1.0, greedy=True)
+    cond = _full_forward_logits(models, m, room)
+    np.testing.assert_array_equal(m.tokens[: FRAMES // 8], cond[:, : models.codebook_size].argmax(-1))
+    c, u = jnp.asarray(cond), jnp.asarray(cond[::-1])
+    np.testing.assert_allclose(guided_logits(c, u, 1.0), c, atol=1e-6)
+
+
+def test_top_k_keeps_k_entries():
+    logits = jnp.asarray([[0.1, 3.0, 2.0, -1.0, 0.5]])
+    kept = np.asarray(top_k_filter(logits, 2))
+    assert (kept > -1e29).sum() == 2 and kept[0, 1] == 3.0 and kept[0, 2] == 2.0
+
+
+def test_batch_heightmaps_in_one_call_match_each_scene(models):
+    a, b = floor(boxes=[(2.0, 2.0, 0.5, 0.3)]), floor(size=5.0, boxes=[(1.0, 3.0, 0.4, 0.7)])
+    sampler = BatchHeightMaps([a, b], [0, 1, 1, 0], 16, 0.6, 2.0)
+    xz = np.array([[2.1, 2.2], [1.2, 2.9], [4.9, 0.1], [7.9, 7.9]])
+    yaw = np.array([0.0, 1.0, 2.0, -0.5])
+    got = sampler.sample(xz, yaw)
+    for i, mesh in enumerate([a, b, b, a]):
+        want = HeightMapSampler(mesh, 16, 0.6, 2.0).sample(xz[i:i + 1], yaw[i:i + 1])[0]
+        np.testing.assert_allclose(got[i], want, atol=1e-6)
+
+
+def test_load_models_names_what_is_missing(tmp_path, workdir):
+    import shutil
+
+    w = tmp_path / "W"
+    shutil.copytree(workdir, w)
+    shutil.rmtree(w / "planner")
+    with pytest.raises(DataError, match="planner"):
+        load_models(w, text_encoder=gw.HashedTextEncoder())
+    with pytest.raises(DataError, match="not found"):
+        load_models(tmp_path / "nowhere")
+
+
+def test_ground_truth_ablation_needs_poses(models, room):
+    with pytest.raises(ScemosError, match="ground_truth_poses"):
+        generate(models, [room], TEXTS, STARTS[:1], YAWS[:1], scene_source="ground_truth")

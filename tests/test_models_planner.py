@@ -1,0 +1,183 @@
+"""The planner: shapes, causality, KV-cache decoding, guidance, condition drops, BEV CNN, paper size."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from scemos_jax.encoders.bev_cnn import BevCNN, adaptive_avg_pool
+from scemos_jax.errors import ScemosError
+from scemos_jax.models.losses import planner_loss
+from scemos_jax.models.planner import MotionPlanner, decode_step, guided_logits, init_cache, special_ids
+from models_fixtures import numpy_variables
+
+B, L, LT, DT, DB, K = 2, 12, 6, 24, 20, 32
+TINY = dict(codebook_size=K, width=32, num_layers=2, num_heads=4, max_len=16, dropout=0.0)
+
+
+@pytest.fixture(scope="module")
+def inputs():
+    ks = jax.random.split(jax.random.key(0), 4)
+    tokens = jax.random.randint(ks[0], (B, L), 0, K + 3)
+    text = jax.random.normal(ks[1], (B, LT, DT))
+    text_mask = jnp.array([[1, 1, 1, 0, 0, 0], [1, 1, 1, 1, 1, 1]], bool)
+    bev = jax.random.normal(ks[2], (B, 49, DB))
+    return tokens, text, text_mask, bev
+
+
+@functools.lru_cache(maxsize=None)
+def built(bev_encoder="features"):
+    model = MotionPlanner(**TINY, bev_encoder=bev_encoder)
+    tokens = jnp.zeros((B, L), jnp.int32)
+    bev = jnp.zeros((B, 49, DB)) if bev_encoder == "features" else jnp.zeros((B, 64, 64, 3), jnp.uint8)
+    variables = numpy_variables(model, tokens, jnp.zeros((B, LT, DT)), jnp.ones((B, LT), bool), bev)
+    return model, variables, jax.jit(model.apply)
+
+
+def test_special_ids_are_after_the_codes():
+    assert special_ids(1024) == {"end": 1024, "pad": 1025, "bos": 1026}
+
+
+def test_init_and_logit_shapes(inputs):
+    model = MotionPlanner(**TINY)
+    variables = jax.jit(model.init)(jax.random.key(0), *inputs)
+    assert set(variables) == {"params"}
+    logits = jax.jit(model.apply)(variables, *inputs)
+    assert logits.shape == (B, L, K + 1) and logits.dtype == jnp.float32
+    assert np.isfinite(np.asarray(logits)).all()
+
+
+def test_outputs_at_i_ignore_inputs_after_i(inputs):
+    model, variables, apply = built()
+    tokens, text, text_mask, bev = inputs
+    base = np.asarray(apply(variables, *inputs))
+    i = 5
+    changed = tokens.at[:, i + 1:].set((tokens[:, i + 1:] + 7) % (K + 3))
+    out = np.asarray(apply(variables, changed, text, text_mask, bev))
+    np.testing.assert_allclose(out[:, : i + 1], base[:, : i + 1], rtol=1e-5, atol=1e-5)
+    assert np.abs(out[:, i + 1:] - base[:, i + 1:]).max() > 1e-4
+
+
+def test_padded_text_entries_are_ignored(inputs):
+    model, variables, apply = built()
+    tokens, text, text_mask, bev = inputs
+    base = np.asarray(apply(variables, *inputs))
+    out = np.asarray(apply(variables, tokens, text.at[0, 3:].set(100.0), text_mask, bev))
+    np.testing.assert_allclose(out, base, rtol=1e-5, atol=1e-5)
+
+
+def test_kv_cache_decoding_equals_full_forward(inputs):
+    model, variables, apply = built()
+    tokens, text, text_mask, bev = inputs
+    drop_t, drop_b = jnp.array([False, True]), jnp.array([True, False])
+    full = np.asarray(apply(variables, tokens, text, text_mask, bev, drop_t, drop_b))
+    cache = init_cache(model, variables["params"], text, text_mask, bev, drop_t, drop_b)
+    step = jax.jit(functools.partial(decode_step, model))
+    steps = []
+    for i in range(L):
+        logits, cache = step(variables["params"], tokens[:, i], cache)
+        steps.append(np.asarray(logits))
+    np.testing.assert_allclose(np.stack(steps, axis=1), full, rtol=1e-4, atol=1e-4)
+    assert int(cache["cursor"]["index"]) == L
+
+
+def test_dropped_conditions_use_null_embeddings(inputs):
+    model, variables, apply = built()
+    tokens, text, text_mask, bev = inputs
+    both = jnp.ones((B,), bool)
+    a = np.asarray(apply(variables, tokens, text, text_mask, bev, both, both))
+    b = np.asarray(apply(variables, tokens, -text, jnp.ones_like(text_mask), 3.0 * bev, both, both))
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)  # the unconditional branch sees no condition
+    cond = np.asarray(apply(variables, *inputs))
+    assert np.abs(cond - a).max() > 1e-4
+    # Dropping only sample 0's text leaves sample 1 untouched.
+    one = np.asarray(apply(variables, tokens, text, text_mask, bev, jnp.array([True, False]), None))
+    np.testing.assert_allclose(one[1], cond[1], rtol=1e-5, atol=1e-5)
+    assert np.abs(one[0] - cond[0]).max() > 1e-4
+
+
+def test_guided_logits_formula():
+    cond = np.array([[1.0, -2.0, 0.5]])
+    uncond = np.array([[0.5, 1.0, 0.0]])
+    for s in (0.0, 1.0, 2.5):
+        np.testing.assert_allclose(np.asarray(guided_logits(jnp.asarray(cond), jnp.asarray(uncond), s)),
+                                   uncond + s * (cond - uncond), rtol=1e-6)
+
+
+def test_planner_loss_falls_and_masks_padding(inputs):
+    model, variables, _ = built()
+    tokens, text, text_mask, bev = inputs
+    targets = jnp.concatenate([tokens[:, 1:] % K, jnp.full((B, 1), K)], axis=1)
+    loss_mask = jnp.ones((B, L)).at[1, 9:].set(0.0)
+    batch = {"tokens": tokens, "targets": targets.at[1, 9:].set(K + 1), "loss_mask": loss_mask,
+             "text": text, "text_mask": text_mask, "bev": bev}
+    opt = optax.adam(3e-3)
+
+    @jax.jit
+    def step(params, opt_state, rng):
+        (loss, m), g = jax.value_and_grad(lambda p: planner_loss(model, {"params": p}, batch, rng, True),
+                                          has_aux=True)(params)
+        updates, opt_state = opt.update(g, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, m
+
+    params = variables["params"]
+    opt_state = opt.init(params)
+    losses = []
+    for i in range(30):
+        params, opt_state, m = step(params, opt_state, jax.random.key(i))
+        losses.append(float(m["loss"]))
+    assert np.isfinite(losses).all() and losses[-1] < 0.5 * losses[0], losses
+    assert float(m["tokens"]) == B * L - 3 and 0.0 <= float(m["accuracy"]) <= 1.0
+
+
+def test_cross_entropy_matches_numpy(inputs):
+    model, variables, apply = built()
+    tokens, text, text_mask, bev = inputs
+    targets = (tokens + 1) % (K + 1)
+    mask = jnp.ones((B, L)).at[0, :4].set(0.0)
+    batch = {"tokens": tokens, "targets": targets, "loss_mask": mask, "text": text, "text_mask": text_mask, "bev": bev}
+    loss, m = planner_loss(model, variables, batch, jax.random.key(0), False)
+    logits = np.asarray(apply(variables, *inputs), np.float64)
+    logp = logits - np.log(np.exp(logits - logits.max(-1, keepdims=True)).sum(-1, keepdims=True)) - logits.max(-1, keepdims=True)
+    nll = -np.take_along_axis(logp, np.asarray(targets)[..., None], -1)[..., 0]
+    want = (nll * np.asarray(mask)).sum() / np.asarray(mask).sum()
+    np.testing.assert_allclose(float(loss), want, rtol=1e-5)
+
+
+def test_bev_cnn_path_and_adaptive_pooling():
+    model, variables, apply = built("cnn")
+    images = jax.random.randint(jax.random.key(1), (B, 64, 64, 3), 0, 256).astype(jnp.uint8)
+    logits = apply(variables, jnp.zeros((B, L), jnp.int32), jnp.zeros((B, LT, DT)), jnp.ones((B, LT), bool), images)
+    assert logits.shape == (B, L, K + 1) and np.isfinite(np.asarray(logits)).all()
+    x = np.random.default_rng(0).normal(size=(1, 10, 10, 2))
+    pooled = np.asarray(adaptive_avg_pool(jnp.asarray(x), 7))
+    # torch's adaptive bins for 10 -> 7: start floor(i*10/7), end ceil((i+1)*10/7)
+    i, j = 3, 5
+    r0, r1, c0, c1 = 4, 6, 7, 9
+    np.testing.assert_allclose(pooled[0, i, j], x[0, r0:r1, c0:c1].mean(axis=(0, 1)), rtol=1e-5)
+
+
+def test_bad_inputs_raise(inputs):
+    model, variables, apply = built()
+    tokens, text, text_mask, bev = inputs
+    with pytest.raises(ScemosError, match="BEV"):
+        model.apply(variables, tokens, text, text_mask, bev[:, :30])
+    with pytest.raises(ScemosError, match="max_len"):
+        model.apply(variables, jnp.zeros((B, 40), jnp.int32), text, text_mask, bev)
+
+
+def test_paper_sized_planner_and_bev_cnn_run_at_batch_2():
+    model = MotionPlanner(bev_encoder="cnn")  # 8 layers, 8 heads, width 512, K = 1024
+    tokens = jnp.zeros((B, 24), jnp.int32)
+    text = jnp.zeros((B, 16, 1024))
+    images = jnp.zeros((B, 224, 224, 3), jnp.uint8)
+    variables = numpy_variables(model, tokens, text, jnp.ones((B, 16), bool), images)
+    n_all = sum(p.size for p in jax.tree.leaves(variables["params"]))
+    n_cnn = sum(p.size for p in jax.tree.leaves(variables["params"]["bev_cnn"]))
+    print(f"paper planner parameters: {n_all - n_cnn:,} + BEV CNN {n_cnn:,}")
+    logits = jax.jit(model.apply)(variables, tokens, text, jnp.ones((B, 16), bool), images)
+    assert logits.shape == (B, 24, 1025) and np.isfinite(np.asarray(logits)).all()
+    assert 20e6 < n_all - n_cnn < 40e6 and 1e6 < n_cnn < 6e6
