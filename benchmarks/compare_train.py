@@ -173,7 +173,10 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps-per-repeat", type=int, default=2)
     ap.add_argument("--only", choices=("both", "ours", "theirs"), default="both")
+    ap.add_argument("--torch-threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
     args = ap.parse_args(argv)
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
 
     config = load_config(args.config, [f"--config.batch_size={args.batch_size}"])
     load_before = os.getloadavg()

@@ -136,15 +136,15 @@ def make_step(model: TorchPlanner, lr: float, b1: float, b2: float, weight_decay
         opt.zero_grad(set_to_none=True)
         b = batch["tokens"].shape[0]
         drop_text, drop_bev = torch.rand(b) < p_drop_text, torch.rand(b) < p_drop_bev
-        logits = model(batch["tokens"], batch["text"], batch["text_mask"], batch["bev_image"], drop_text, drop_bev)
+        logits = model(batch["tokens"].long(), batch["text"], batch["text_mask"], batch["bev_image"], drop_text, drop_bev)
         mask = batch["loss_mask"]
-        targets = torch.where(mask > 0, batch["targets"], torch.zeros_like(batch["targets"]))
+        targets = torch.where(mask > 0, batch["targets"], torch.zeros_like(batch["targets"])).long()
         ce = F.cross_entropy(logits.flatten(0, 1), targets.flatten(), reduction="none").view_as(mask)
         loss = (ce * mask).sum() / mask.sum().clamp(min=1.0)
         loss.backward()
         if clip_norm > 0:
             torch.nn.utils.clip_grad_norm_(model.parameters(), clip_norm)
         opt.step()
-        return float(loss)
+        return loss.item()
 
     return step

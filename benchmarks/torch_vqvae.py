@@ -212,6 +212,6 @@ def make_step(model: TorchVQVAE, lr: float, loss_weights: dict):
         loss = vqvae_loss(recon, batch["motion"], commit, **loss_weights)
         loss.backward()
         opt.step()
-        return float(loss)
+        return loss.item()
 
     return step

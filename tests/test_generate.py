@@ -62,11 +62,11 @@ def run(models, scenes, **kw):
 
 @pytest.fixture(scope="session")
 def motions(models, room):
-    return run(models, [room, room])
+    return run(models, [room])
 
 
 def test_loop_returns_finite_joints_of_the_right_length(motions, models):
-    assert len(motions) == 2
+    assert len(motions) == 1
     for m in motions:
         assert m.joints.shape == (FRAMES, 22, 3) and np.isfinite(m.joints).all()
         assert m.fps == models.fps and m.texts == TEXTS and len(m.tokens) == FRAMES // 4
@@ -123,12 +123,26 @@ def test_a_box_put_under_the_path_reaches_the_decoder(models):
 
 
 def test_deterministic_per_seed(models, room, motions):
-    again = run(models, [room, room])
+    again = run(models, [room])
     for m, n in zip(motions, again):
         np.testing.assert_array_equal(m.tokens, n.tokens)
         np.testing.assert_array_equal(m.joints, n.joints)
-    other = run(models, [room, room], seed=1)
-    assert any(not np.array_equal(m.tokens, n.tokens) for m, n in zip(motions, other))
+    others = [run(models, [room], seed=s)[0] for s in (1, 2)]
+    assert any(not np.array_equal(motions[0].tokens, o.tokens) for o in others)
+
+
+def test_a_batch_of_two_scenes_matches_each_alone(models, room):
+    other = floor(size=6.0, boxes=[(4.5, 4.5, 0.3, 0.8)])
+    batch = run(models, [room, other], temperature=1e-4)
+    for i, scene in enumerate([room, other]):
+        [alone] = generate(models, [scene], [TEXTS], STARTS[i:i + 1], YAWS[i:i + 1], frames=FRAMES, seed=0,
+                           cfg_scale=2.0, temperature=1e-4, stop_at_end=False)
+        np.testing.assert_array_equal(batch[i].tokens, alone.tokens)
+        np.testing.assert_allclose(batch[i].joints, alone.joints, atol=1e-4)
+        assert batch[i].scene_id == "mesh"
+
+
+_FORWARD = {}
 
 
 def _full_forward_logits(models, motion, room, text_k=0, drop=False):
@@ -140,8 +154,11 @@ def _full_forward_logits(models, motion, room, text_k=0, drop=False):
     n = FRAMES // 8  # the first instruction's tokens
     seq = np.concatenate([[models.codebook_size + 2], motion.tokens[: n - 1]])[None].astype(np.int32)
     d = jnp.asarray([drop])
-    return np.asarray(models.planner.apply({"params": models.planner_params}, jnp.asarray(seq), jnp.asarray(text),
-                                           jnp.asarray(mask), jnp.asarray(image[None]), d, d))[0]
+    if "f" not in _FORWARD:
+        import jax
+        _FORWARD["f"] = jax.jit(models.planner.apply)
+    return np.asarray(_FORWARD["f"]({"params": models.planner_params}, jnp.asarray(seq), jnp.asarray(text),
+                                    jnp.asarray(mask), jnp.asarray(image[None]), d, d))[0]
 
 
 def test_guided_tokens_match_a_cache_free_forward_pass(models, room):

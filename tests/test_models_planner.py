@@ -74,7 +74,7 @@ def test_kv_cache_decoding_equals_full_forward(inputs):
     tokens, text, text_mask, bev = inputs
     drop_t, drop_b = jnp.array([False, True]), jnp.array([True, False])
     full = np.asarray(apply(variables, tokens, text, text_mask, bev, drop_t, drop_b))
-    cache = init_cache(model, variables["params"], text, text_mask, bev, drop_t, drop_b)
+    cache = jax.jit(functools.partial(init_cache, model))(variables["params"], text, text_mask, bev, drop_t, drop_b)
     step = jax.jit(functools.partial(decode_step, model))
     steps = []
     for i in range(L):
@@ -139,7 +139,7 @@ def test_cross_entropy_matches_numpy(inputs):
     targets = (tokens + 1) % (K + 1)
     mask = jnp.ones((B, L)).at[0, :4].set(0.0)
     batch = {"tokens": tokens, "targets": targets, "loss_mask": mask, "text": text, "text_mask": text_mask, "bev": bev}
-    loss, m = planner_loss(model, variables, batch, jax.random.key(0), False)
+    loss, m = jax.jit(functools.partial(planner_loss, model, train=False))(variables, batch, jax.random.key(0))
     logits = np.asarray(apply(variables, *inputs), np.float64)
     logp = logits - np.log(np.exp(logits - logits.max(-1, keepdims=True)).sum(-1, keepdims=True)) - logits.max(-1, keepdims=True)
     nll = -np.take_along_axis(logp, np.asarray(targets)[..., None], -1)[..., 0]

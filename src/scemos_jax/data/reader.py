@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import zipfile
 from typing import Any, Iterator, Optional
 
 import numpy as np
@@ -47,7 +48,7 @@ def load_npy_mmap(path: str, row_shape: Optional[tuple] = None, rows: Optional[i
         raise DataError(f"{path}: file is missing")
     try:
         array = np.load(path, mmap_mode="r", allow_pickle=False)
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:
         raise DataError(f"{path}: unreadable or truncated array ({exc})") from None
     if row_shape is not None and tuple(array.shape[1:]) != tuple(row_shape):
         raise DataError(f"{path}: rows have shape {array.shape[1:]}, expected {tuple(row_shape)}")
@@ -113,7 +114,7 @@ class Scene:
         try:
             return self._by_id[int(instance_id)]
         except KeyError:
-            raise DataError(f"scene {self.id!r} has no object with instance id {instance_id}") from None
+            raise DataError(f"{self.folder}: scene {self.id!r} has no object with instance id {instance_id}") from None
 
     @functools.cached_property
     def raw(self) -> SceneMesh:
@@ -124,7 +125,7 @@ class Scene:
         try:
             with np.load(path, allow_pickle=False) as z:
                 return SceneMesh(vertices=z["vertices"], faces=z["faces"], face_instance=z["face_instance"])
-        except (KeyError, ValueError, OSError, EOFError) as exc:
+        except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
             raise DataError(f"{path}: unreadable mesh ({exc})") from None
 
     @functools.cached_property

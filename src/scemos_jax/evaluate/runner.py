@@ -84,13 +84,13 @@ def score_row(motions: list, reference_emb, embedder, cases: list, scenes: Scene
     emb = embedder.embed(motions, fps)
     if self_reference:  # the ground-truth row: FID between its two halves (the sampling noise floor)
         fid = metrics.fid(emb[0::2], emb[1::2]) if len(emb) >= 4 else None
-    else:
-        fid = metrics.fid(emb, reference_emb)
+    else:  # a Gaussian fit needs two samples on each side
+        fid = metrics.fid(emb, reference_emb) if len(emb) >= 2 and len(reference_emb) >= 2 else None
     usable = [m for m in motions if len(m) >= 3]
     pen_mean, pen_max = metrics.penetration_cm(motions, [scenes.sdf(c["scene"]) for c in cases])
     contact, n_contact = metrics.contact(motions, fps, [contact_spec(scenes.ds.scene(c["scene"]), c) for c in cases])
     goal, n_goal = metrics.goal_reach(motions, [goal_spec(scenes.ds.scene(c["scene"]), c) for c in cases])
-    return {"fid": fid, "diversity": metrics.diversity(emb, num_pairs=300, seed=0),
+    return {"fid": fid, "diversity": metrics.diversity(emb, num_pairs=300, seed=0) if len(emb) >= 2 else None,
             "pfc": metrics.pfc(usable, fps), "foot_skate": metrics.foot_skate(motions, fps),
             "contact": contact, "goal_reach": goal, "penetration_mean_cm": pen_mean,
             "penetration_max_cm": pen_max, "counts": {"cases": len(motions), "interaction_frames": n_contact,

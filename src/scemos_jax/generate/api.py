@@ -62,6 +62,7 @@ _MAX_LOOPS = 8
 
 def get_loop(models: Any, sampling: Sampling, batch: int, bev_every: int | None, no_cache: bool) -> RecursiveLoop:
     """The compiled loop for (models, batch, static sampling choices, bev_every, no_cache)."""
+    bev_every = int(bev_every or models.bev_every)
     key = (id(models), static_key(sampling), int(batch), bev_every, bool(no_cache))
     if key not in _LOOPS or _LOOPS[key].m is not models:
         if len(_LOOPS) >= _MAX_LOOPS:

@@ -179,7 +179,7 @@ class RecursiveLoop:
         used = np.zeros(b, np.int64)
         no_force = np.zeros(b, bool)
         step_index = 0
-        bar = tqdm(total=n_tokens, desc="generate tokens", disable=not progress, leave=False)
+        bar = tqdm(total=n_tokens, desc="generate (token steps)", disable=not progress, leave=False)
         for k, (text, text_mask) in enumerate(texts):
             budget = used + -(-(n_tokens - used) // (k_instr - k))  # an even share of what is left
             instr_used = np.zeros(b, np.int64)
@@ -238,7 +238,7 @@ class RecursiveLoop:
                     ended |= active & ~emit
                     used += emit
                     instr_used += emit
-                    bar.update(int(emit.min()) if emit.all() else 0)
+                    bar.update(1)
                     t2 = time.perf_counter()
                     timing["heightmap_s"] += t1 - t0
                     timing["token_loop_s"] += t2 - t1

@@ -88,24 +88,27 @@ class Checkpointer:
 
     def restore_latest(self, abstract_state: TrainState, data_iterator) -> TrainState | None:
         """The newest checkpoint that reads back intact (None when there is none); restores the
-        data iterator in place. Corrupted ones are reported on stderr and moved aside."""
+        data iterator in place. Unreadable ones newer than it are reported on stderr and moved
+        aside. When none reads back, nothing is moved (the likeliest cause is then a model config
+        that no longer matches the checkpoints, not corruption) and the error gives the reason."""
         steps = self.all_steps()
-        bad: list[int] = []
+        bad: list[tuple[int, str]] = []
         result = None
         for step in reversed(steps):
             try:
                 result = self._restore_step(step, abstract_state, data_iterator)
                 break
-            except Exception as exc:  # any read/decoding failure means this checkpoint is unusable
+            except Exception as exc:  # orbax/tensorstore raise many types for a damaged checkpoint
                 reason = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
                 print(f"checkpoint at step {step} in {self.directory} is corrupted ({reason}); "
                       "falling back to the previous one", file=sys.stderr, flush=True)
-                bad.append(step)
-        if bad:
-            self._move_aside(bad)
+                bad.append((step, reason))
         if result is None and steps:
-            raise ScemosError(f"every checkpoint in {self.directory} is corrupted (steps {steps}); "
+            raise ScemosError(f"every checkpoint in {self.directory} failed to restore (steps {steps}; newest: "
+                              f"{bad[0][1]}): they are corrupted or were written for another model config; "
                               "move the folder away to start afresh")
+        if bad:
+            self._move_aside([step for step, _ in bad])
         return result
 
     def _move_aside(self, steps: list[int]) -> None:

@@ -15,12 +15,11 @@ the fit's error against the input joints is returned (bones of other lengths can
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 
 import numpy as np
 
 from scemos_jax.errors import DataError, ScemosError
+from scemos_jax.io_utils import atomic_write_text
 from scemos_jax.kinematics import bone_offsets, forward_kinematics, inverse_kinematics
 from scemos_jax.skeleton import CHILDREN, JOINT_NAMES, NUM_JOINTS, PARENTS
 
@@ -158,18 +157,7 @@ def depth_first_order() -> list[int]:
 def write_bvh(path: str, joints: np.ndarray, fps: float) -> BvhFit:
     """Fit `joints` (T, 22, 3) metres and write the BVH to `path` atomically; returns the fit."""
     fit = fit_skeleton(joints)
-    text = bvh_text(fit, fps)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".bvh-", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(path, bvh_text(fit, fps))
     return fit
 
 

@@ -20,11 +20,16 @@ _UPWARD = 0.3
 _LIGHT = np.array([0.4, 1.0, 0.6]) / np.linalg.norm([0.4, 1.0, 0.6])
 
 
-def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F, 3) unit normals (zero for degenerate faces)."""
-    tri = vertices[faces].astype(np.float64)
+def triangle_normals(tri: np.ndarray) -> np.ndarray:
+    """(F, 3) unit normals of triangles (F, 3, 3) (zero for degenerate ones)."""
+    tri = np.asarray(tri, np.float64)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 3) unit normals (zero for degenerate faces)."""
+    return triangle_normals(vertices[faces])
 
 
 def scene_bounds(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -101,9 +106,7 @@ def draw_scene_3d(ax, raw, objects, max_faces: int = 8000, walls: bool = False) 
         tris, rgb = _bbox_triangles(objects)
     if len(tris) == 0:
         return
-    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-    ax.add_collection3d(Poly3DCollection(to_plot3d(tris), facecolors=shaded_colors(n, rgb),
+    ax.add_collection3d(Poly3DCollection(to_plot3d(tris), facecolors=shaded_colors(triangle_normals(tris), rgb),
                                          edgecolors=(0, 0, 0, 0.15), linewidths=0.2, zorder=1))
 
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from scemos_jax.skeleton import LEFT_HIP, LEFT_SHOULDER, PARENTS, RIGHT_HIP, RIGHT_SHOULDER
+from scemos_jax.motion.heading import body_heading
+from scemos_jax.skeleton import PARENTS, yaw_forward
 
 # Bones as (child, parent) pairs, in joint order.
 BONES = tuple((j, int(PARENTS[j])) for j in range(1, len(PARENTS)))
@@ -30,11 +31,8 @@ def to_plot3d(points: np.ndarray) -> np.ndarray:
 
 
 def heading(joints: np.ndarray) -> np.ndarray:
-    """(..., 22, 3) joints -> (..., 2) unit forward (x, z) from the hip and shoulder "across" vectors."""
-    left = (joints[..., LEFT_HIP, :] - joints[..., RIGHT_HIP, :]) + (
-        joints[..., LEFT_SHOULDER, :] - joints[..., RIGHT_SHOULDER, :])
-    fwd = np.stack([-left[..., 2], left[..., 0]], axis=-1)  # left x up, in (x, z)
-    return fwd / np.maximum(np.linalg.norm(fwd, axis=-1, keepdims=True), 1e-9)
+    """(22, 3) joints of one frame -> (2,) unit forward (x, z) of the body heading (motion.heading)."""
+    return yaw_forward(body_heading(np.asarray(joints)[None])[0])
 
 
 class TopSkeleton:

@@ -17,6 +17,7 @@ from scemos_jax.data.synthetic.character import Character
 from scemos_jax.data.synthetic.locomotion import Step, animate_steps, feet_of, turn_steps
 from scemos_jax.data.synthetic.motion_curves import frames, min_jerk, nearest_angle, ramp, window
 from scemos_jax.data.synthetic.motion_rig import FIELDS, RigParams, pose_joints, standing_params
+from scemos_jax.skeleton import yaw_forward, yaw_left
 
 REST_GAP = 0.004         # m between a resting capsule and the surface under it
 PELVIS_RADIUS = 0.075    # the pelvis band of capsules.CAPSULES
@@ -36,14 +37,6 @@ class Seat:
     yaw: float               # facing of the seated body
     height: float            # seat surface y
     depth_in: float          # how far behind the seat's front edge the hips rest, m
-
-
-def _forward(yaw):
-    return np.array([np.sin(yaw), np.cos(yaw)])
-
-
-def _left(yaw):
-    return np.array([np.cos(yaw), -np.sin(yaw)])
 
 
 def _xyz(xz, y):
@@ -73,7 +66,7 @@ def solve_seat(char: Character, spot_xz, yaw: float, height: float, depth: float
     tilts them down); the knee angle is chosen so that the shins reach the floor.
     Raises Infeasible when no such pose exists.
     """
-    f, l = _forward(yaw), _left(yaw)
+    f, l = yaw_forward(yaw), yaw_left(yaw)
     edge = np.asarray(spot_xz, np.float64) + f * depth / 2
     hb_max = min(0.8 * char.thigh, depth - 0.15)    # hips behind the front edge; leaves room for the back
     if hb_max < 0.12:
@@ -117,7 +110,7 @@ def sit_down(char: Character, state: RigParams, seat: Seat, fps: float, seconds:
     # The hips come down just in front of the seat's edge, then shift back onto the seat, so the
     # thighs never cut the edge.
     a, b = state.pelvis[-1], seat.seated.pelvis[-1]
-    f = _xyz(_forward(seat.yaw), 0.0)
+    f = _xyz(yaw_forward(seat.yaw), 0.0)
     mid = b + f * (seat.depth_in + 0.03) + np.array([0.0, 0.01, 0.0])
     h1, h2 = min_jerk(window(s, 0.0, 0.65))[:, None], min_jerk(window(s, 0.6, 1.0))[:, None]
     p.pelvis = a + (mid - a) * h1 + (b - mid) * h2
@@ -165,13 +158,13 @@ def solve_lying(char: Character, bed: dict, spot_side: int) -> tuple[RigParams, 
     """
     H, c, (w, L), head_yaw = float(bed["height"]), np.asarray(bed["center"], float), bed["size"], float(bed["yaw"])
     body_yaw = head_yaw + np.pi
-    hd = _forward(head_yaw)
+    hd = yaw_forward(head_yaw)
     probe = RigParams(
         pelvis=np.zeros((1, 3)), yaw=np.array([body_yaw]), pitch=np.full(1, np.pi / 2), lean=np.zeros(1),
         ankle=np.zeros((1, 2, 3)), foot_yaw=np.full((1, 2), body_yaw), foot_pitch=np.full((1, 2), 1.2),
         arm_flex=np.full((1, 2), 0.08), arm_abd=np.full((1, 2), 0.22), elbow=np.full((1, 2), 0.15))
     J = pose_joints(char, probe)
-    fwd = _xyz(_forward(body_yaw), 0.0)
+    fwd = _xyz(yaw_forward(body_yaw), 0.0)
     for side, hip in enumerate((1, 2)):
         probe.ankle[0, side] = J[0, hip] + fwd * 0.975 * char.leg - np.array([0, 0.03, 0])
     J = pose_joints(char, probe)
@@ -214,7 +207,7 @@ def lie_down(char: Character, state: RigParams, lying: RigParams, fps: float, se
 def step_onto(char: Character, state: RigParams, step: dict, surface_height, fps: float):
     """Step up onto a platform from its front spot and stand on it; returns (params, contact)."""
     edge_dir = float(step["yaw"])
-    f = _forward(edge_dir)
+    f = yaw_forward(edge_dir)
     c = np.asarray(step["center"], float)
     depth = float(step["size"][1])
     edge = c - f * depth / 2
@@ -224,7 +217,7 @@ def step_onto(char: Character, state: RigParams, step: dict, surface_height, fps
     lat = base - edge - f * np.dot(base - edge, f)          # lateral offset of the stance from the edge's middle
     top = edge + lat + f * min(0.32, depth / 2)
     pre = edge + lat - f * 0.27
-    l = _left(edge_dir)
+    l = yaw_left(edge_dir)
     half = char.foot_width / 2
     steps = []
     for side, where in ((lead, pre), (1 - lead, top), (lead, top)):
@@ -239,7 +232,7 @@ def step_off(char: Character, state: RigParams, step: dict, surface_height, fps:
     """Turn around on a platform and step down to the floor in front of it; returns (params, contact)."""
     edge_dir = float(step["yaw"])
     back = edge_dir + np.pi
-    f = _forward(edge_dir)
+    f = yaw_forward(edge_dir)
     c = np.asarray(step["center"], float)
     edge = c - f * float(step["size"][1]) / 2
     parts, contacts = [], []
@@ -252,7 +245,7 @@ def step_off(char: Character, state: RigParams, step: dict, surface_height, fps:
     base = 0.5 * (feet[0]["xz"] + feet[1]["xz"])
     lat = base - edge - f * np.dot(base - edge, f)
     down = edge + lat - f * 0.28
-    l = _left(back)
+    l = yaw_left(back)
     half = char.foot_width / 2
     steps = [Step(side, tuple(down + (half if side == 0 else -half) * l),
                   float(surface_height((down + (half if side == 0 else -half) * l)[None])[0]), back)

@@ -13,10 +13,12 @@ import math
 
 import numpy as np
 
+from scemos_jax.rotations import wrap_angle, yaw_to_matrix
+
 from .colors import MAX_INSTANCES_PER_CATEGORY
 from .free_space import ClearanceField
 from .furniture import BUILDERS, Piece, local_to_world
-from .room_box import Box, footprint_sdf, yaw_matrix
+from .room_box import Box, footprint_sdf
 from .room_geometry import points_in_polygon, rect_quad, rects_overlap
 from .room_shape import inward_normal
 
@@ -62,12 +64,8 @@ def choose_plan(rng: np.random.Generator, floor_area: float) -> list[str]:
     return plan
 
 
-def _wrap(a: float) -> float:
-    return float((a + math.pi) % (2 * math.pi) - math.pi)
-
-
 def piece_boxes(piece: Piece, center_xz, yaw: float, instance_id: int) -> list[Box]:
-    r = yaw_matrix(yaw)
+    r = yaw_to_matrix(yaw)
     out = []
     for p in piece.parts:
         c = np.array([center_xz[0], 0.0, center_xz[1]]) + r @ np.asarray(p.center, float)
@@ -180,7 +178,7 @@ class Placer:
         c = local_to_world(center, yaw, a.center)
         size = list(a.size) if abs(math.sin(yaw_off)) < 0.5 else [a.size[1], a.size[0]]
         d = {"height": round(float(a.height), 4), "center": [float(c[0]), float(c[1])],
-             "size": [float(s) for s in size], "yaw": _wrap(yaw + a.yaw_offset + yaw_off),
+             "size": [float(s) for s in size], "yaw": float(wrap_angle(yaw + a.yaw_offset + yaw_off)),
              "front": [float(spot[0]), float(spot[1])]}
         if a.places:
             d["places"] = [[float(x) for x in local_to_world(center, yaw, p)] for p in a.places]

@@ -14,7 +14,8 @@ import numpy as np
 
 from scemos_jax.data.synthetic.character import Character
 from scemos_jax.data.synthetic.motion_curves import min_jerk, nearest_angle, smooth, window
-from scemos_jax.data.synthetic.motion_rig import RigParams, rot_y
+from scemos_jax.data.synthetic.motion_rig import RigParams
+from scemos_jax.rotations import yaw_to_matrix
 
 LEG_REACH = 0.99       # fraction of the full leg length the pelvis height cap allows
 HORIZONTAL_LAG = 0.15  # fraction of a swing at each end during which the foot moves only vertically
@@ -107,7 +108,7 @@ def animate_steps(char: Character, state: RigParams, steps: list[Step], fps: flo
     hip = char.offsets["hip"]
     cap = np.full(N + 1, np.inf)
     for side in range(2):
-        off = np.einsum("tij,j->ti", rot_y(body_yaw), hip * (np.array([-1.0, 1, 1]) if side else 1.0))
+        off = np.einsum("tij,j->ti", yaw_to_matrix(body_yaw), hip * (np.array([-1.0, 1, 1]) if side else 1.0))
         d = np.linalg.norm(centre + off[:, [0, 2]] - ankle[:, side, [0, 2]], axis=1)
         reach = np.sqrt(np.maximum((LEG_REACH * char.leg) ** 2 - d ** 2, 0.0))
         cap = np.minimum(cap, ankle[:, side, 1] + reach - hip[1])

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from scemos_jax.rotations import wrap_angle
+
 
 def min_jerk(s) -> np.ndarray:
     """Minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5 of s clipped to [0, 1] (zero velocity and acceleration at both ends)."""
@@ -22,15 +24,10 @@ def window(s, a: float, b: float) -> np.ndarray:
     return np.clip((np.asarray(s, np.float64) - a) / (b - a), 0.0, 1.0)
 
 
-def wrap(angle) -> np.ndarray:
-    """Angle(s) wrapped to (-pi, pi]."""
-    a = np.asarray(angle, np.float64)
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
-
-
 def nearest_angle(angle: float, reference: float) -> float:
-    """`angle` shifted by a multiple of 2 pi to lie within pi of `reference` (keeps yaw unwrapped)."""
-    return float(reference + wrap(angle - reference))
+    """`angle` shifted by a multiple of 2 pi to lie in (reference - pi, reference + pi] (keeps yaw
+    unwrapped; a half turn goes the positive way)."""
+    return float(reference - wrap_angle(float(reference) - float(angle)))
 
 
 def smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:

@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 
 from scemos_jax.data.synthetic.character import Character
+from scemos_jax.rotations import yaw_to_matrix
 
 FIELDS = ("pelvis", "yaw", "pitch", "lean", "ankle", "foot_yaw", "foot_pitch", "arm_flex", "arm_abd", "elbow")
 
@@ -60,13 +61,6 @@ class RigParams:
         return RigParams(**{k: np.concatenate([getattr(p, k) for p in parts], axis=0) for k in FIELDS})
 
 
-def rot_y(yaw: np.ndarray) -> np.ndarray:
-    """(T,) -> (T, 3, 3) rotation about +y: local +z -> (sin, 0, cos), local +x -> (cos, 0, -sin)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    z, o = np.zeros_like(yaw), np.ones_like(yaw)
-    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
-
-
 def rot_x(angle: np.ndarray) -> np.ndarray:
     """(T,) -> (T, 3, 3) rotation about +x (left) by angle: +y tilts towards +z... for angle > 0."""
     c, s = np.cos(angle), np.sin(angle)
@@ -76,7 +70,7 @@ def rot_x(angle: np.ndarray) -> np.ndarray:
 
 def body_frame(yaw: np.ndarray, pitch: np.ndarray) -> np.ndarray:
     """(T, 3, 3) pelvis frame: heading `yaw`, then tilted back by `pitch` (up -> backward)."""
-    return rot_y(yaw) @ rot_x(-pitch)
+    return yaw_to_matrix(yaw) @ rot_x(-pitch)
 
 
 def two_bone_ik(root: np.ndarray, target: np.ndarray, pole: np.ndarray, l1: float, l2: float):

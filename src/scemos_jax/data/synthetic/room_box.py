@@ -6,11 +6,7 @@ import dataclasses
 
 import numpy as np
 
-
-def yaw_matrix(yaw: float) -> np.ndarray:
-    """(3, 3) rotation about +y by `yaw` rad: local +z -> forward (sin, 0, cos), local +x -> left."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+from scemos_jax.rotations import yaw_to_matrix
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,7 +30,7 @@ class Box:
 
     @property
     def rotation(self) -> np.ndarray:
-        return yaw_matrix(self.yaw)
+        return yaw_to_matrix(self.yaw)
 
     @property
     def top(self) -> float:

@@ -1,0 +1,95 @@
+"""`scemos generate --workdir W --text T [--text T2 ...] --out DIR`: motions in a scene from text."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+from scemos_jax.errors import ScemosError
+
+NAME = "generate"
+HELP = "generate a scene-aware motion from text (writes .npz, .bvh and .mp4)"
+
+
+def _start(text: str | None):
+    if text is None:
+        return None
+    try:
+        x, z = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ScemosError(f"--start must look like X,Z (metres), got {text!r}") from None
+    if not (math.isfinite(x) and math.isfinite(z)):
+        raise ScemosError(f"--start must be finite, got {text!r}")
+    return [x, z]
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--workdir", required=True, help="pipeline workdir (tokenizer/, planner/, refiner/, stats.npz)")
+    parser.add_argument("--data", default=None, help="dataset folder (default: the planner config's data.root)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--scene", default=None, metavar="ID", help="scene id (default: the first test scene)")
+    where.add_argument("--scene-mesh", default=None, metavar="PATH", help="your own room: an OBJ, PLY or GLB file")
+    parser.add_argument("--text", action="append", required=True, help="instruction; repeat to chain instructions")
+    parser.add_argument("--start", default=None, metavar="X,Z", help="start root position in metres (default: a free spot)")
+    parser.add_argument("--yaw", type=float, default=None, metavar="DEG", help="start heading in degrees (0 faces +z)")
+    parser.add_argument("--frames", type=int, default=80, help="frame budget at the model rate (default 80)")
+    parser.add_argument("--out-fps", type=float, default=30.0, help="frame rate of the outputs (default 30)")
+    parser.add_argument("--cfg-scale", type=float, default=None, help="guidance scale (default: the planner config's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--temperature", type=float, default=None, help="sampling temperature (0: greedy)")
+    parser.add_argument("--top-k", type=int, default=None, help="sample among the k most likely tokens (0: all)")
+    parser.add_argument("--bev-every", type=int, default=None, help="tokens between BEV re-captures (default: a window)")
+    parser.add_argument("--no-video", action="store_true", help="skip the MP4")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+
+def _scene(args, models):
+    """(scene object, id) from --scene-mesh, or the dataset (--data or the planner's data.root)."""
+    if args.scene_mesh:
+        from scemos_jax.scene.mesh_io import load_mesh
+
+        return load_mesh(args.scene_mesh), os.path.splitext(os.path.basename(args.scene_mesh))[0]
+    from scemos_jax import configs
+    from scemos_jax.data.reader import open_dataset
+
+    root = args.data or str(configs.config_from_workdir(os.path.join(models.workdir, "planner")).data.get("root", ""))
+    if not root:
+        raise ScemosError("no dataset: pass --data DATA, or --scene-mesh PATH for your own room")
+    ds = open_dataset(root)
+    scene_id = args.scene
+    if scene_id is None:
+        test = ds.scene_ids("test")
+        if not test:
+            raise ScemosError(f"{root}: the test split has no scenes; pass --scene ID")
+        scene_id = test[0]
+    elif scene_id not in ds.scene_ids():
+        raise ScemosError(f"{root}: no scene {scene_id!r} (scenes: {', '.join(ds.scene_ids()[:10])} ...)")
+    return ds.scene(scene_id), scene_id
+
+
+def run(args) -> int:
+    from scemos_jax.generate import generate, load_models
+    from scemos_jax.generate.outputs import write_outputs
+
+    if args.frames < 1:
+        raise ScemosError(f"--frames must be positive, got {args.frames}")
+    if not args.out_fps > 0:
+        raise ScemosError(f"--out-fps must be positive, got {args.out_fps}")
+    if any(not t.strip() for t in args.text):
+        raise ScemosError("--text must not be empty")
+    models = load_models(args.workdir)
+    scene, scene_id = _scene(args, models)
+    start = _start(args.start)
+    yaw = None if args.yaw is None else math.radians(args.yaw)
+    [motion] = generate(models, [scene], [args.text], None if start is None else [start],
+                        None if yaw is None else [yaw], frames=args.frames, cfg_scale=args.cfg_scale, seed=args.seed,
+                        temperature=args.temperature, top_k=args.top_k, bev_every=args.bev_every, progress=True)
+    motion.scene_id = scene_id
+    name = f"{scene_id}_seed{args.seed}"
+    written = write_outputs(motion, args.out, name, out_fps=args.out_fps, scene=scene, video=not args.no_video)
+    print(json.dumps({"scene": scene_id, "texts": motion.texts, "frames": written["frames"], "fps": args.out_fps,
+                      "npz": written["npz"], "bvh": written["bvh"], "mp4": written["mp4"],
+                      "bvh_fit_error_mm": written["bvh_fit_error_mm"],
+                      "timing_s": {k: round(v, 4) for k, v in motion.timing.items()}}, sort_keys=True))
+    return 0

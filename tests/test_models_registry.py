@@ -1,0 +1,39 @@
+"""Models and losses built from ml_collections config blocks."""
+
+import ml_collections
+import pytest
+
+from scemos_jax.errors import ScemosError
+from scemos_jax.models import registry
+from scemos_jax.models.losses import vqvae_loss
+
+
+def test_builders_read_the_documented_keys():
+    cfg = ml_collections.ConfigDict({"width": 64, "code_dim": 32, "codebook_size": 128, "causal": False,
+                                     "norm": "group", "act": "relu",
+                                     "scene": {"repr": "voxel", "fusion": "film", "grid": 16}})
+    vq = registry.build_vqvae(cfg)
+    assert (vq.width, vq.code_dim, vq.codebook_size, vq.causal, vq.norm, vq.act) == (64, 32, 128, False, "group", "relu")
+    assert (vq.scene_repr, vq.scene_fusion, vq.scene_grid) == ("voxel", "film", 16)
+    pl = registry.build_planner({"num_layers": 3, "num_heads": 2, "width": 64, "bev_encoder": "cnn",
+                                 "bev_cnn_widths": [8, 8, 8, 8, 8]})
+    assert (pl.num_layers, pl.num_heads, pl.width, pl.bev_encoder, pl.bev_cnn_widths) == (3, 2, 64, "cnn", (8,) * 5)
+    assert registry.build_refiner({"width": 48, "use_root_height": True}).use_root_height
+    assert registry.build_evaluator({"embed_dim": 8}).embed_dim == 8
+    assert registry.build_model("vqvae", None).width == 512  # paper defaults
+
+
+def test_unknown_keys_and_kinds_are_errors():
+    with pytest.raises(ScemosError, match="widht"):
+        registry.build_vqvae({"widht": 3})
+    with pytest.raises(ScemosError, match="rep"):
+        registry.build_vqvae({"scene": {"rep": "voxel"}})
+    with pytest.raises(ScemosError, match="kind"):
+        registry.build_model("gan", {})
+    with pytest.raises(ScemosError, match="betta"):
+        registry.build_loss("vqvae", {"betta": 0.1})
+
+
+def test_build_loss_binds_weights():
+    fn = registry.build_loss("vqvae", ml_collections.ConfigDict({"beta": 0.25, "lambda_vel": 0.0}))
+    assert fn.func is vqvae_loss and fn.keywords == {"beta": 0.25, "lambda_vel": 0.0}
