@@ -25,7 +25,7 @@ def make_batch():
 def test_embeddings_are_unit_and_ignore_padding():
     model = MotionEvaluator(**TINY)
     batch = make_batch()
-    variables = jax.jit(model.init)(jax.random.key(1), batch["motion"], batch["mask"], batch["text"], batch["text_mask"])
+    variables = jax.jit(model.init)(jax.random.key(1, impl="unsafe_rbg"), batch["motion"], batch["mask"], batch["text"], batch["text_mask"])
     apply = jax.jit(model.apply)
     m, t, scale = apply(variables, batch["motion"], batch["mask"], batch["text"], batch["text_mask"])
     assert m.shape == (B, 16) and t.shape == (B, 16)

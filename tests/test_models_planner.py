@@ -43,7 +43,7 @@ def test_special_ids_are_after_the_codes():
 
 def test_init_and_logit_shapes(inputs):
     model = MotionPlanner(**TINY)
-    variables = jax.jit(model.init)(jax.random.key(0), *inputs)
+    variables = jax.jit(model.init)(jax.random.key(0, impl="unsafe_rbg"), *inputs)
     assert set(variables) == {"params"}
     logits = jax.jit(model.apply)(variables, *inputs)
     assert logits.shape == (B, L, K + 1) and logits.dtype == jnp.float32

@@ -105,7 +105,7 @@ def test_token_by_token_decoding_equals_window_decoding():
 
 def test_model_init_gives_the_documented_collections(motion):
     model = MotionVQVAE(**TINY)
-    variables = jax.jit(model.init)(jax.random.key(1), motion, scene_for("heightmap", jax.random.key(2)))
+    variables = jax.jit(model.init)(jax.random.key(1, impl="unsafe_rbg"), motion, scene_for("heightmap", jax.random.key(2)))
     assert set(variables) == {"params", "codebook"}
     cb = variables["codebook"]["quantizer"]
     assert cb["codebook"].shape == (64, 16) and cb["embed_sum"].shape == (64, 16)
