@@ -33,7 +33,7 @@ class SameConv(nn.Conv2d):
 
 
 class BevCNN(nn.Module):
-    """(B, H, W, 3) float image -> (B, 49, out_dim) (224 -> 7 in five stride-2 stages)."""
+    """(B, H, W, 3) image (uint8 is scaled to [0, 1]) -> (B, 49, out_dim) (224 -> 7 in five stride-2 stages)."""
 
     def __init__(self, widths=(32, 64, 128, 256, 256), out_dim=256):
         super().__init__()
@@ -49,7 +49,10 @@ class BevCNN(nn.Module):
         self.register_buffer("std", torch.tensor(IMAGENET_STD)[None, :, None, None])
 
     def forward(self, image):
-        x = (image.permute(0, 3, 1, 2) - self.mean) / self.std
+        x = image.permute(0, 3, 1, 2).float()
+        if not image.is_floating_point():
+            x = x / 255.0
+        x = (x - self.mean) / self.std
         for st in self.stages:
             x = F.silu(st["norm1"](st["down"](x)))
             x = x + F.silu(st["norm2"](st["res"](x)))

@@ -10,6 +10,7 @@ import jax
 import numpy as np
 
 from scemos_jax.configs import config_to_json, load_config, save_config
+from scemos_jax.generate.random_models import random_variables
 from scemos_jax.motion import compute_stats, features_from_joints, save_stats
 from scemos_jax.train.checkpoint import Checkpointer
 from scemos_jax.train.optim import make_optimizer
@@ -29,26 +30,6 @@ def tiny_configs(data_root: str = ""):
     rf = load_config(str(ROOT / "experiments/refiner.py:tiny"), common)
     assert int(pl.model.codebook_size) == int(vq.model.codebook_size)
     return {"tokenizer": vq, "planner": pl, "refiner": rf}
-
-
-def random_variables(abstract, seed: int):
-    """Seeded random values for every leaf of an abstract variable tree, without compiling the init:
-    LayerNorm/GroupNorm scales near 1, biases 0, cluster sizes 1, weights N(0, 1/fan_in)."""
-    rng = np.random.default_rng(seed)
-
-    def fill(path, leaf):
-        name = jax.tree_util.keystr(path)
-        shape, dtype = leaf.shape, leaf.dtype
-        if "scale" in name:
-            return (1.0 + 0.05 * rng.standard_normal(shape)).astype(dtype)
-        if "bias" in name:
-            return np.zeros(shape, dtype)
-        if "cluster_size" in name:
-            return np.ones(shape, dtype)
-        fan_in = int(np.prod(shape[:-1])) if len(shape) > 1 else 1
-        return (rng.standard_normal(shape) / np.sqrt(max(fan_in, 1))).astype(dtype)
-
-    return jax.tree_util.tree_map_with_path(fill, abstract)
 
 
 def write_train_workdir(config, workdir: pathlib.Path, seed: int) -> None:
