@@ -115,6 +115,7 @@ def get_config(arg=None):
             block.model.code_dim = 32
             block.optimizer.lr = 5e-4
         c.planner.model.codebook_size = 64
+        c.planner.data.bev_capture_stride = 30  # one cached BEV per second of capture: renders dominate prepare
         _steps(c.planner, 400, batch=16)
         c.planner.model.width = 64
         c.planner.model.num_heads = 4

@@ -1,30 +1,38 @@
 """`scemos demo`: the main job on the built-in procedural data (what `make demo` runs).
 
-Each step is a regular `scemos` subcommand, so the demo shows exactly what a user would type. Steps
-whose outputs already exist are skipped, so a second `make demo` is fast.
+make a small procedural dataset → validate it → run the whole pipeline (`experiments/scemos.py:demo`:
+cache, tokenizer, tokens, planner, refiner, evaluator, the A1 baseline, evaluation) → generate
+motions in held-out test scenes (.npz, .bvh, .mp4 each) → copy the report beside them.
+
+Each step is a regular `scemos` subcommand, so the demo shows exactly what a user would type.
+Finished steps are skipped (the pipeline resumes by itself), so a second `make demo` is fast.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import time
 
-from scemos_jax.io_utils import atomic_write_json
+from scemos_jax.errors import ScemosError
 
 NAME = "demo"
-HELP = "make a small procedural dataset, validate it and render previews (runs/demo)"
+HELP = "synthesise a small world, train every stage, evaluate and generate samples (runs/demo)"
+
+# Instructions we prefer to show: the ones that make the scene matter.
+_SHOWCASE_ACTIONS = ("sit", "lie", "step_up")
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
-    parser.add_argument("--scenes", type=int, default=6, help="procedural scenes to make")
+    parser.add_argument("--scenes", type=int, default=12, help="procedural scenes to make")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--previews", type=int, default=3, help="sequences to render as video")
+    parser.add_argument("--samples", type=int, default=2, help="generated motions (one per test scene)")
+    parser.add_argument("--config", default="experiments/scemos.py:demo", help="pipeline config")
 
 
 def _step(title: str, argv: list[str]) -> None:
     from scemos_jax.cli import main
-    from scemos_jax.errors import ScemosError
 
     print(f"\n== {title}: scemos {' '.join(argv)}", flush=True)
     t0 = time.perf_counter()
@@ -34,28 +42,41 @@ def _step(title: str, argv: list[str]) -> None:
     print(f"== {title}: done in {time.perf_counter() - t0:.1f} s", flush=True)
 
 
+def _showcase_instructions(dataset, count: int) -> list[tuple[str, str]]:
+    """(scene id, instruction) for up to `count` test scenes, preferring scene-dependent actions."""
+    picks = {}
+    for seq in dataset.sequences(split="test"):
+        for ann in seq.annotations:
+            if ann.target is None:
+                continue
+            best = picks.get(seq.scene_id)
+            rank = _SHOWCASE_ACTIONS.index(ann.action) if ann.action in _SHOWCASE_ACTIONS else len(_SHOWCASE_ACTIONS)
+            if best is None or rank < best[0]:
+                picks[seq.scene_id] = (rank, ann.text)
+    return [(scene, text) for scene, (_, text) in sorted(picks.items())][:count]
+
+
 def run(args) -> int:
     from scemos_jax.data import open_dataset
 
     out = os.path.abspath(args.out)
-    data = os.path.join(out, "data")
+    data, work, samples = (os.path.join(out, name) for name in ("data", "work", "samples"))
     os.makedirs(out, exist_ok=True)
     if not os.path.exists(os.path.join(data, "dataset.json")):
         _step("synthesise", ["synth", "--out", data, "--scenes", str(args.scenes), "--seed", str(args.seed)])
     else:
         print(f"== synthesise: {data} exists, skipped")
     _step("validate", ["check-data", data])
+    _step("pipeline", ["pipeline", "--config", args.config, "--workdir", work, f"--config.data.root={data}"])
 
-    ds = open_dataset(data)
-    previews = os.path.join(out, "previews")
-    os.makedirs(previews, exist_ok=True)
+    for name in ("report.json", "report.md"):
+        shutil.copyfile(os.path.join(work, name), os.path.join(out, name))
     written = []
-    for seq in list(ds.sequences(split="test"))[: args.previews]:
-        path = os.path.join(previews, f"{seq.id}.mp4")
-        if not os.path.exists(path):
-            _step(f"preview {seq.id}", ["preview", data, "--sequence", seq.id, "--out", path, "--max-seconds", "20"])
-        written.append(path)
-    summary = {"dataset": data, "previews": written}
-    atomic_write_json(os.path.join(out, "demo.json"), summary, indent=2)
-    print("\nDemo outputs:\n  " + "\n  ".join([data] + written))
+    for k, (scene, text) in enumerate(_showcase_instructions(open_dataset(data), args.samples)):
+        prefix = os.path.join(samples, f"{scene}_seed{k}")
+        if not os.path.exists(prefix + ".mp4"):
+            _step(f"generate in {scene}", ["generate", "--workdir", work, "--data", data, "--scene", scene,
+                                           "--text", text, "--frames", "120", "--seed", str(k), "--out", samples])
+        written += [prefix + ext for ext in (".npz", ".bvh", ".mp4")]
+    print("\nDemo outputs:\n  " + "\n  ".join([os.path.join(out, "report.md")] + written))
     return 0
