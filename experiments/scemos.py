@@ -86,7 +86,8 @@ def get_config(arg=None):
 
     c.evaluate = ml_collections.ConfigDict()
     c.evaluate.max_cases = 64  # manifest cases drawn from the test split (all when fewer)
-    c.evaluate.max_frames = 160  # model frames per case at most (the annotation's length otherwise)
+    c.evaluate.max_frames = 240  # model frames per case at most (the annotation's length otherwise);
+    # long enough that "walk to the sofa and sit down" reaches the sitting part (those spans run 10–20 s)
     c.evaluate.min_frames = 16
     c.evaluate.seed = 0
     c.evaluate.shuffled_bev = True  # the "SceMoS, BEV shuffled across cases" row
@@ -123,7 +124,7 @@ def get_config(arg=None):
         _steps(c.refiner, 200, batch=16)
         _steps(c.evaluator, 200, batch=16)
         c.evaluate.max_cases = 16
-        c.evaluate.max_frames = 80
+        c.evaluate.max_frames = 200
     elif variant == "synthetic":
         c.evaluate.max_cases = 128
     return c
