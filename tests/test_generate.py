@@ -209,3 +209,26 @@ def test_load_models_names_what_is_missing(tmp_path, workdir):
 def test_ground_truth_ablation_needs_poses(models, room):
     with pytest.raises(ScemosError, match="ground_truth_poses"):
         generate(models, [room], TEXTS, STARTS[:1], YAWS[:1], scene_source="ground_truth")
+
+
+def test_bev_scenes_plan_from_another_scene_but_maps_come_from_the_own_one(models, room):
+    other = floor(boxes=[(STARTS[0, 0], STARTS[0, 1], 0.8, 0.3)])  # a platform under the start
+    [own] = run(models, [room], temperature=1e-4)
+    [shuffled] = run(models, [room], temperature=1e-4, bev_scenes=[other])
+    # The planner saw the other scene's BEV, aimed at this motion's own start.
+    cond = _full_forward_logits(models, shuffled, other)
+    uncond = _full_forward_logits(models, shuffled, other, drop=True)
+    guided = np.asarray(guided_logits(cond, uncond, 2.0))
+    np.testing.assert_array_equal(shuffled.tokens[: FRAMES // 8], guided[:, : models.codebook_size].argmax(-1))
+    sampled = run(models, [room], bev_scenes=[other])[0]  # temperature 1: the BEV moves the draws
+    assert not np.array_equal(sampled.tokens, run(models, [room])[0].tokens)
+    # The decoder's maps are still the motion's own scene at its generated roots, not the other's.
+    poses = shuffled.map_poses
+    mine = HeightMapSampler(room, models.grid, models.radius, models.ceiling_cut).sample(poses[:, :2], poses[:, 2])
+    theirs = HeightMapSampler(other, models.grid, models.radius, models.ceiling_cut).sample(poses[:, :2], poses[:, 2])
+    np.testing.assert_allclose(shuffled.heightmaps, mine, atol=1e-6)
+    assert theirs[0].max() > 0.29 and shuffled.heightmaps[0].max() < 1e-6
+    [same] = run(models, [room], temperature=1e-4, bev_scenes=[room])
+    np.testing.assert_array_equal(same.tokens, own.tokens)
+    with pytest.raises(ScemosError, match="bev_scenes"):
+        run(models, [room], bev_scenes=[room, other])

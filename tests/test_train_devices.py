@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 import socket
 import subprocess
@@ -13,11 +12,15 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "tests" / "train_toy.py"
+sys.path.insert(0, str(ROOT / "tests"))
+import train_toy  # noqa: E402
 
 ONE_VS_EIGHT = f"""
 import json, sys
+sys.modules.setdefault("torch", None)  # as in train_toy.py's script mode
 sys.path.insert(0, {str(ROOT / 'tests')!r})
 import jax, train_toy
+train_toy.skip_plots()
 from scemos_jax.train.loop import train
 from scemos_jax.train.logging import read_metrics
 assert jax.device_count() == 8, jax.devices()
@@ -39,7 +42,7 @@ def _rel(a, b):
 @pytest.mark.multiprocess
 @pytest.mark.slow
 def test_one_device_and_eight_devices_give_the_same_losses(tmp_path):
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=8", "JAX_PLATFORMS": "cpu"}
+    env = train_toy.subprocess_env(xla_flags="--xla_force_host_platform_device_count=8")
     proc = subprocess.run([sys.executable, "-c", ONE_VS_EIGHT, str(tmp_path)], env=env,
                           capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -59,8 +62,7 @@ def _free_port() -> int:
 @pytest.mark.multiprocess
 @pytest.mark.slow
 def test_two_processes_on_localhost_match_one_process(tmp_path):
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    env.pop("XLA_FLAGS", None)
+    env = train_toy.subprocess_env()  # XLA_FLAGS replaced: one CPU device per process
     coord = f"127.0.0.1:{_free_port()}"
     base = [sys.executable, str(SCRIPT), str(tmp_path / "multi"), "--steps", "6",
             "--coordinator", coord, "--num-processes", "2"]

@@ -34,37 +34,41 @@ def _losses(workdir):
     return [(r["step"], r["loss"]) for r in read_metrics(workdir)]
 
 
+STEPS, GATE_STEP = 10, 8  # checkpoints at 5 and 10; the killed run holds before step 8
+
+
 def _cmd(workdir, gate):
-    return [PYTHON, str(SCRIPT), str(workdir), "--steps", "20", "--gate", str(gate), "--gate-step", "13"]
+    return [PYTHON, str(SCRIPT), str(workdir), "--steps", str(STEPS), "--gate", str(gate), "--gate-step", str(GATE_STEP)]
 
 
 @pytest.mark.multiprocess
 @pytest.mark.slow
 def test_sigkill_and_rerun_matches_uninterrupted_run(tmp_path):
     gate = tmp_path / "gate"
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    # The reference run has its gate open; the other one blocks before step 13 until it is killed.
+    # One compilation cache for the three processes: the rerun loads what the first two compiled.
+    env = train_toy.subprocess_env(tmp_path / "jax_cache")
+    # The reference run has its gate open; the other one blocks before step 8 until it is killed.
     open_gate = tmp_path / "open_gate"
     open_gate.touch()
     ref = subprocess.Popen(_cmd(tmp_path / "ref", open_gate), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     killed = subprocess.Popen(_cmd(tmp_path / "run", gate), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.time() + 120
-    while time.time() < deadline and not any(r["step"] == 12 for r in read_metrics(tmp_path / "run")):
+    while time.time() < deadline and not any(r["step"] == GATE_STEP - 1 for r in read_metrics(tmp_path / "run")):
         assert killed.poll() is None, killed.communicate()
         time.sleep(0.1)
     os.kill(killed.pid, signal.SIGKILL)
     killed.wait()
     assert killed.returncode == -signal.SIGKILL
-    assert max(r["step"] for r in read_metrics(tmp_path / "run")) == 12  # past the step-10 checkpoint
+    assert max(r["step"] for r in read_metrics(tmp_path / "run")) == GATE_STEP - 1  # past the step-5 checkpoint
     gate.touch()
     rerun = subprocess.run(_cmd(tmp_path / "run", gate), env=env, capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr
-    assert "resuming from step 10" in rerun.stdout
+    assert "resuming from step 5" in rerun.stdout
     out, err = ref.communicate(timeout=120)
     assert ref.returncode == 0, err
-    assert _digest(tmp_path / "run", 20) == _digest(tmp_path / "ref", 20)  # bit-identical state
+    assert _digest(tmp_path / "run", STEPS) == _digest(tmp_path / "ref", STEPS)  # bit-identical state
     assert _losses(tmp_path / "run") == _losses(tmp_path / "ref")
-    assert [s for s, _ in _losses(tmp_path / "run")] == list(range(1, 21))
+    assert [s for s, _ in _losses(tmp_path / "run")] == list(range(1, STEPS + 1))
 
 
 @pytest.fixture(scope="session")

@@ -3,6 +3,8 @@ collection (an EMA of the inputs, updated by the loss like the VQ codebook state
 pipeline (shuffle, map, batch, per-process slice). Runnable as a script for the subprocess tests:
 
     python tests/train_toy.py WORKDIR [--devices N] [--gate FILE --gate-step S] [--nan-step S] [--steps T]
+
+`subprocess_env(cache_dir)` is the environment the subprocess tests run it in (see there).
 """
 
 from __future__ import annotations
@@ -12,6 +14,11 @@ import os
 import sys
 import time
 
+if __name__ == "__main__":
+    # tensorboardX imports torch (seconds of CPU per process) only to recognise torch tensors;
+    # with torch marked absent it falls back to numpy, which is all the toy run logs.
+    sys.modules.setdefault("torch", None)
+
 import flax.linen as nn
 import grain
 import jax
@@ -20,6 +27,29 @@ import ml_collections
 import numpy as np
 
 IN_DIM, OUT_DIM, N_EXAMPLES = 6, 3, 200
+
+# Subprocess tests compare runs of one program with each other (killed vs uninterrupted, two
+# processes vs one, 8 devices vs 1), so XLA's slow backend optimisations buy nothing there: both
+# sides of every comparison are compiled with the same flags.
+FAST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+
+
+def subprocess_env(cache_dir=None, xla_flags: str = "") -> dict:
+    """Environment for a toy-training subprocess: CPU only, fast XLA flags (plus `xla_flags`), and,
+    with `cache_dir`, JAX's persistent compilation cache there, so that a later process of the same
+    test (the rerun after a SIGKILL) loads the executables the earlier ones compiled."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "XLA_FLAGS": f"{FAST_XLA_FLAGS} {xla_flags}".strip()}
+    if cache_dir is not None:
+        env.update(JAX_COMPILATION_CACHE_DIR=str(cache_dir), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+                   JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+    return env
+
+
+def skip_plots() -> None:
+    """The loss plot (matplotlib import and rendering, ~1.5 s of CPU) is not part of what the
+    subprocess tests compare; test_train_logs.py checks the plots of an in-process run."""
+    from scemos_jax.train import logging as run_logging
+    run_logging.plot_metrics = lambda workdir: []
 
 
 class ToyModel(nn.Module):
@@ -120,6 +150,8 @@ def main(argv=None) -> int:
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     from scemos_jax.errors import ScemosError
     from scemos_jax.train.loop import train
+
+    skip_plots()
 
     config = toy_config(total_steps=args.steps, **{"data.gate": args.gate, "data.gate_step": args.gate_step,
                                                    "data.nan_step": args.nan_step})

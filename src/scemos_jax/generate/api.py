@@ -71,6 +71,20 @@ def get_loop(models: Any, sampling: Sampling, batch: int, bev_every: int | None,
     return _LOOPS[key]
 
 
+def _distinct(scenes: list) -> tuple[list, list[int]]:
+    """Distinct scenes by object identity (each gets one mesh tile, one BEV renderer) and each one's index."""
+    distinct, index_of = [], []
+    for sc in scenes:
+        for i, d in enumerate(distinct):
+            if d is sc:
+                index_of.append(i)
+                break
+        else:
+            distinct.append(sc)
+            index_of.append(len(distinct) - 1)
+    return distinct, index_of
+
+
 def scene_id_of(scene: Any) -> str:
     return str(getattr(scene, "id", None) or (scene if isinstance(scene, str) else "mesh"))
 
@@ -99,7 +113,8 @@ def _refine(models: Any, features: list[np.ndarray], length: int) -> list[np.nda
     # One compiled shape: every motion edge-padded to the budget (the refiner is a conv net).
     batch = np.stack([np.pad(f, ((0, length - len(f)), (0, 0)), mode="edge") if len(f) else
                       np.zeros((length, f.shape[1])) for f in features]).astype(np.float32)
-    traj = np.asarray(_refiner_fn(models)(models.refiner_params, jnp.asarray(batch)), np.float64)
+    fn, params = _refiner_fn(models)
+    traj = np.asarray(fn(params, jnp.asarray(batch)), np.float64)
     traj = traj * std[:3] + mean[:3]
     return [with_trajectory(s, traj[i, :len(s), 0], traj[i, :len(s), 1:3]) for i, s in enumerate(si)]
 
@@ -111,8 +126,9 @@ def _refiner_fn(models: Any):
     held = _REFINERS.get(id(models))
     if held is None or held[0] is not models:
         _REFINERS.clear()
-        held = _REFINERS[id(models)] = (models, jax.jit(lambda p, x: models.refiner.apply({"params": p}, x)))
-    return held[1]
+        fn = jax.jit(lambda p, x: models.refiner.apply({"params": p}, x))
+        held = _REFINERS[id(models)] = (models, fn, jax.device_put(models.refiner_params))
+    return held[1], held[2]
 
 
 def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None, yaws: Any = None, *,
@@ -120,7 +136,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
              top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
              stop_at_end: bool = True, refine: bool = True, scene_source: str = "generated",
              ground_truth_poses: Any = None, teacher_tokens: Any = None, no_cache: bool = False,
-             progress: bool = False) -> list[GeneratedMotion]:
+             bev_scenes: Sequence[Any] | None = None, progress: bool = False) -> list[GeneratedMotion]:
     """Generate one motion per scene (B = len(scenes)) in one batched loop.
 
     texts: a string, a list of B strings, or B lists of chained instructions. starts: (B, 2) world
@@ -129,7 +145,10 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     first, unless stop_at_end=False. cfg_scale / temperature / top_k default to the planner
     config's `sampling` block. Ablations (evaluation only): scene_source="ground_truth" reads token
     t's map at ground_truth_poses (B, n, 3) (x, z, yaw) instead of the generated root;
-    teacher_tokens (B, n) replaces the planner's samples; refine=False keeps the decoded root.
+    teacher_tokens (B, n) replaces the planner's samples; refine=False keeps the decoded root;
+    bev_scenes (B scenes) renders motion b's BEVs from bev_scenes[b] instead of its own scene, aimed
+    at motion b's own (current) root, while its height maps still come from scenes[b] (the
+    "SceMoS, BEV shuffled" row of the evaluation).
     """
     t_all = time.perf_counter()
     scenes = list(scenes)
@@ -150,16 +169,14 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
                         greedy=bool(greedy))
     fpt = int(models.vqvae.frames_per_token)
     n_tokens = -(-int(frames) // fpt)
-    # Distinct scenes (by object identity) share one mesh tile, one BEV renderer.
-    distinct, scene_of = [], []
-    for sc in scenes:
-        for i, d in enumerate(distinct):
-            if d is sc:
-                scene_of.append(i)
-                break
-        else:
-            distinct.append(sc)
-            scene_of.append(len(distinct) - 1)
+    distinct, scene_of = _distinct(scenes)
+    if bev_scenes is None:
+        bev_distinct, bev_of = distinct, scene_of
+    else:
+        bev_scenes = list(bev_scenes)
+        if len(bev_scenes) != b:
+            raise ScemosError(f"bev_scenes: got {len(bev_scenes)} scenes for {b} motions")
+        bev_distinct, bev_of = _distinct(bev_scenes)
     t0 = time.perf_counter()
     start_xz = np.zeros((b, 2))
     start_yaw = np.zeros(b)
@@ -173,20 +190,22 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
         start_yaw[i] = yaw if yaws is None else np.asarray(yaws, np.float64).reshape(b)[i]
     t_start = time.perf_counter() - t0
     t0 = time.perf_counter()
-    encoded = []
-    for k in range(len(instr[0])):
-        feats, mask = models.text_encoder.encode([instr[i][k] for i in range(b)], max_length=models.text_len)
-        encoded.append((np.asarray(feats, np.float32), np.asarray(mask, bool)))
+    n_instr = len(instr[0])
+    # Every instruction of every motion in one encoder call (row k·B + i: instruction k of motion i).
+    feats, mask = models.text_encoder.encode([instr[i][k] for k in range(n_instr) for i in range(b)],
+                                             max_length=models.text_len)
+    feats, mask = np.asarray(feats, np.float32), np.asarray(mask, bool)
+    encoded = [(feats[k * b:(k + 1) * b], mask[k * b:(k + 1) * b]) for k in range(n_instr)]
     t_text = time.perf_counter() - t0
     uses_maps = models.vqvae.scene_repr != "none"
     heights = (BatchHeightMaps(distinct, scene_of, models.grid, models.radius, models.ceiling_cut)
                if uses_maps else None)
-    renderers = BevRenderers(distinct, models.bev_size, models.ceiling_cut)
+    renderers = BevRenderers(bev_distinct, models.bev_size, models.ceiling_cut)
     encode_bev = None if models.image_encoder is None else models.image_encoder.encode
     loop = get_loop(models, sampling, b, bev_every, no_cache)
     try:
         result = loop.run(texts=encoded, heights=heights,
-                          render_bev=lambda i, xz, yaw: renderers.render(scene_of[i], xz, yaw, seed=BEV_SEED),
+                          render_bev=lambda i, xz, yaw: renderers.render(bev_of[i], xz, yaw, seed=BEV_SEED),
                           encode_bev=encode_bev, starts=start_xz, yaws=start_yaw, n_tokens=n_tokens, seed=seed,
                           sampling=sampling, stop_at_end=stop_at_end,
                           map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),

@@ -12,7 +12,8 @@ Per instruction k and per chunk of at most `bev_every` tokens:
        b. sample token t from the guided logits (greedy / temperature / top-k; END allowed after
           the instruction's first token when `stop_at_end`);
        c. write (token, map) into the decoder window (W tokens; once full it slides by one) and
-          decode the window with the causal decoder; keep token t's 4 frames (B, 4, 263);
+          decode token t's 4 frames (B, 4, 263): by the streaming causal decoder while the window
+          has room, by decoding the whole window once it slides (`decoder_steps.py`);
        d. feed the token to the planner (cache) -> the logits of token t+1.
      On the host the 4 frames are denormalised and the root integrated (float64, the arithmetic
      of motion.trajectory) to the last frame of token t: the next map is sampled there.
@@ -37,7 +38,7 @@ import numpy as np
 from tqdm import tqdm
 
 from scemos_jax.errors import ScemosError
-from scemos_jax.generate import planner_steps
+from scemos_jax.generate import decoder_steps, planner_steps
 from scemos_jax.generate.sampling import Sampling, mask_end, sample_tokens
 from scemos_jax.models.planner import special_ids
 from scemos_jax.models.vqvae import MotionVQVAE
@@ -109,35 +110,48 @@ class RecursiveLoop:
         guided = sampling.guided
         greedy, top_k = sampling.is_greedy, int(sampling.top_k)
         uses_maps = vq.scene_repr != "none"
+        # On the device once: numpy weights would be copied host-to-device on every call.
+        self.planner_params, self.vqvae_vars = jax.device_put((models.planner_params, models.vqvae_vars))
+        gen_planner, self.gen_params = planner_steps.generation_planner(planner, self.planner_params, self.seq_len)
+        self._bev = jax.jit(lambda p, v: planner_steps.bev_features(planner, p, v))
         if self.no_cache:
-            start = lambda p, t, m, v: planner_steps.full_start(planner, p, t, m, v, guided, self.seq_len)  # noqa: E731
-            feed = lambda p, s, tok, sc: planner_steps.full_feed(planner, p, s, tok, sc, guided)  # noqa: E731
+            start = lambda p, t, m, v: planner_steps.full_start(gen_planner, t, m, v, guided, self.seq_len)  # noqa: E731
+            feed = lambda p, s, tok, sc: planner_steps.full_feed(gen_planner, p, s, tok, sc, guided)  # noqa: E731
         else:
-            start = lambda p, t, m, v: planner_steps.cached_start(planner, p, t, m, v, guided)  # noqa: E731
-            feed = lambda p, s, tok, sc: planner_steps.cached_feed(planner, p, s, tok, sc, guided)  # noqa: E731
-        window, fpt, end_id = self.window, self.fpt, self.ids["end"]
+            start = lambda p, t, m, v: {"cache": planner_steps.prefix_cache(gen_planner, p, t, m, v, False)}  # noqa: E731
+            feed = lambda p, s, tok, sc: planner_steps.cached_feed(gen_planner, p, s, tok, sc, guided)  # noqa: E731
+            self._null = jax.jit(lambda p, t, m, v: planner_steps.null_cache(gen_planner, p, t, m, v))
+            self._join = jax.jit(planner_steps.join_branches)
+        self._nulls: dict = {}  # the unconditional prefix cache per (text length, BEV feature) shape
+        window, end_id = self.window, self.ids["end"]
 
-        def step(pl_params, vq_vars, pstate, logits, codes, maps, pos, new_map, active, allow_end, forced,
-                 use_forced, key, temperature, scale):
+        def step(pl_params, vq_vars, pstate, logits, dec, new_map, active, allow_end, forced, use_forced, key,
+                 step_index, temperature, scale):
+            key = jax.random.fold_in(key, step_index)
             token = sample_tokens(mask_end(logits, end_id, allow_end), key, temperature, top_k, greedy)
             token = jnp.where(use_forced, forced, token)
             emit = active & (token != end_id)
-            slide = emit & (pos >= window)
-            codes = jnp.where(slide[:, None], jnp.roll(codes, -1, axis=1), codes)
-            maps = jnp.where(slide[:, None, None, None], jnp.roll(maps, -1, axis=1), maps)
-            p = jnp.minimum(pos, window - 1)
-            rows = jnp.arange(codes.shape[0])
-            codes = codes.at[rows, p].set(jnp.where(emit, jnp.minimum(token, end_id - 1), codes[rows, p]))
-            maps = maps.at[rows, p].set(jnp.where(emit[:, None, None], new_map, maps[rows, p]))
-            out = vq.apply(vq_vars, codes, maps if uses_maps else None, method=MotionVQVAE.decode)
-            idx = p[:, None] * fpt + jnp.arange(fpt)[None]
-            frames = jnp.take_along_axis(out, idx[:, :, None], axis=1)
+            frames, dec = decoder_steps.decode_next(vq, vq_vars, dec, jnp.minimum(token, end_id - 1), new_map,
+                                                    emit, window, uses_maps)
             logits, pstate = feed(pl_params, pstate, token, scale)
-            return token, frames, emit, codes, maps, pos + emit, logits, pstate
+            return token, frames, emit, dec, logits, pstate
 
         self._start = jax.jit(start)
         self._feed = jax.jit(feed, donate_argnums=(1,))
-        self._step = jax.jit(step, donate_argnums=(2, 4, 5))
+        self._step = jax.jit(step, donate_argnums=(2, 4))
+        self._dec0 = decoder_steps.initial_state(vq, self.vqvae_vars, self.batch, self.window, int(models.grid),
+                                                 uses_maps)
+
+    def _prefix(self, text: np.ndarray, text_mask: np.ndarray, feats: jax.Array) -> dict:
+        """The planner state after [text | BEV]: conditional rows, then the shared unconditional ones."""
+        text, text_mask = planner_steps.trim_text(text, text_mask)
+        state = self._start(self.gen_params, text, text_mask, feats)
+        if self.no_cache or not self.sampling.guided:
+            return state
+        shape = (text.shape, feats.shape)
+        if shape not in self._nulls:
+            self._nulls[shape] = self._null(self.gen_params, text, text_mask, feats)
+        return self._join(state["cache"], self._nulls[shape])
 
     # ------------------------------------------------------------------ host loop
 
@@ -168,9 +182,7 @@ class RecursiveLoop:
         key = jax.random.PRNGKey(int(seed))
         pose = np.concatenate([np.asarray(starts, np.float64), np.asarray(yaws, np.float64)[:, None]], axis=1)
         pending = np.zeros((b, 3))
-        codes = jnp.zeros((b, self.window), jnp.int32)
-        maps_buf = jnp.zeros((b, self.window, g, g), jnp.float32)
-        pos = jnp.zeros((b,), jnp.int32)
+        dec = jax.tree_util.tree_map(jnp.copy, self._dec0)  # the step donates it
         history = [[] for _ in range(b)]
         feats = [[] for _ in range(b)]
         seen_maps = [[] for _ in range(b)]
@@ -193,12 +205,12 @@ class RecursiveLoop:
                 images = np.stack([render_bev(i, pose[i, :2], pose[i, 2]) for i in range(b)])
                 t1 = time.perf_counter()
                 bev = encode_bev(images) if encode_bev is not None else images
-                pstate = self._start(m.planner_params, jnp.asarray(text), jnp.asarray(text_mask), jnp.asarray(bev))
+                pstate = self._prefix(text, text_mask, self._bev(self.planner_params, bev))
                 n_ctx = min(self.context, min(len(h) for h in history))
                 head = (np.array([h[-n_ctx:] for h in history], np.int32) if n_ctx
                         else np.full((b, 1), self.ids["bos"], np.int32))
                 for j in range(head.shape[1]):
-                    logits, pstate = self._feed(m.planner_params, pstate, jnp.asarray(head[:, j]), scale)
+                    logits, pstate = self._feed(self.gen_params, pstate, jnp.asarray(head[:, j]), scale)
                 jax.block_until_ready(logits)
                 t2 = time.perf_counter()
                 timing["bev_render_s"] += t1 - t0
@@ -220,11 +232,11 @@ class RecursiveLoop:
                     else:
                         forced, use_forced = np.zeros(b, np.int32), no_force
                     allow_end = np.full(b, bool(stop_at_end)) & (instr_used >= 1)
-                    token, frames, emit, codes, maps_buf, pos, logits, pstate = self._step(
-                        m.planner_params, m.vqvae_vars, pstate, logits, codes, maps_buf, pos, jnp.asarray(new_map),
-                        jnp.asarray(active), jnp.asarray(allow_end), jnp.asarray(forced), jnp.asarray(use_forced),
-                        jax.random.fold_in(key, step_index), temperature, scale)
-                    token, frames, emit = np.asarray(token), np.asarray(frames, np.float64), np.asarray(emit)
+                    token, frames, emit, dec, logits, pstate = self._step(
+                        self.gen_params, self.vqvae_vars, pstate, logits, dec, new_map, active, allow_end, forced,
+                        use_forced, key, np.int32(step_index), temperature, scale)
+                    token, frames, emit = jax.device_get((token, frames, emit))
+                    frames = frames.astype(np.float64)
                     step_index += 1
                     si = frames * std + mean
                     new_pose, new_pending = integrate(pose, pending, si, m.fps)

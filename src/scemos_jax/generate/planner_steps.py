@@ -6,6 +6,15 @@ Two interchangeable implementations of "feed one token, get the logits of the ne
             on a fixed-length token buffer (the benchmark's `no_cache_token_loop_s`).
 With guidance the state holds 2B rows, [conditional; unconditional (both conditions dropped)], and
 the returned logits are the guided (B, K+1) ones.
+
+Exact savings, none of which changes what the planner computes:
+- `generation_planner`: the planner read as a features planner (its BEV CNN runs once per chunk on
+  the B images in `bev_features`, not on 2B rows) with only the `length` motion positions a chunk
+  uses (`pos_embed[:length]`), so the cache and every step's attention are that much shorter;
+- `trim_text`: text positions after the batch's last valid one are dropped (they are masked keys,
+  whose softmax weight is exactly 0), to a power-of-two length so compiled shapes stay few;
+- the unconditional prefix drops text and BEV, so it is the same for every chunk: `null_cache`
+  computes it once per shape and `join_branches` stacks it under each chunk's conditional rows.
 """
 
 from __future__ import annotations
@@ -14,28 +23,52 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from scemos_jax.encoders.text import pad_bucket
 from scemos_jax.generate.sampling import combine_branches
 from scemos_jax.models.planner import MotionPlanner
 
 
-def branch_inputs(text, text_mask, bev, guided: bool):
-    """Duplicate the conditions for guidance: -> (text, mask, bev, drop_text, drop_bev), 2B rows if guided."""
-    b = text.shape[0]
-    if not guided:
-        none = jnp.zeros((b,), bool)
-        return text, text_mask, bev, none, none
-    drop = jnp.concatenate([jnp.zeros((b,), bool), jnp.ones((b,), bool)])
-    twice = lambda a: jnp.concatenate([a, a], axis=0)  # noqa: E731
-    return twice(text), twice(text_mask), twice(bev), drop, drop
+def generation_planner(planner: MotionPlanner, params: Any, length: int) -> tuple[MotionPlanner, Any]:
+    """(features planner with max_len = length, its params: no CNN, the first `length` positions)."""
+    rest = {k: v for k, v in params.items() if k != "bev_cnn"}
+    rest["pos_embed"] = params["pos_embed"][:length]
+    return planner.clone(bev_encoder="features", max_len=int(length)), rest
 
 
-def cached_start(planner: MotionPlanner, params: Any, text, text_mask, bev, guided: bool) -> dict:
-    """Run the condition prefix once: state {"cache"}."""
-    t, m, v, dt, db = branch_inputs(text, text_mask, bev, guided)
-    _, state = planner.apply({"params": params}, t, m, v, dt, db, method=MotionPlanner.init_cache,
-                             mutable=["cache"])
-    return {"cache": state["cache"]}
+def bev_features(planner: MotionPlanner, params: Any, bev) -> jax.Array:
+    """BEV input of the original planner (images for its CNN, or features) -> features (B, 49, D)."""
+    if planner.bev_encoder == "cnn":
+        return planner.apply({"params": params}, bev, method=lambda mdl, x: mdl.bev_cnn(x))
+    return jnp.asarray(bev, jnp.float32)
+
+
+def trim_text(text: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drop text positions after the last valid one of the batch (kept: a power of two, >= 1)."""
+    valid = np.flatnonzero(np.asarray(mask, bool).any(axis=0))
+    keep = pad_bucket(int(valid[-1]) + 1 if len(valid) else 1, text.shape[1])
+    return text[:, :keep], mask[:, :keep]
+
+
+def prefix_cache(planner: MotionPlanner, params: Any, text, text_mask, feats, drop: bool) -> Any:
+    """The cache after the condition prefix of B rows, all conditional (drop False) or all dropped."""
+    flags = jnp.full((text.shape[0],), drop)
+    _, state = planner.apply({"params": params}, text, text_mask, feats, flags, flags,
+                             method=MotionPlanner.init_cache, mutable=["cache"])
+    return state["cache"]
+
+
+def null_cache(planner: MotionPlanner, params: Any, text, text_mask, feats) -> Any:
+    """The unconditional prefix (inputs only give the shapes: both conditions are dropped)."""
+    return prefix_cache(planner, params, jnp.zeros_like(text), jnp.zeros_like(text_mask), jnp.zeros_like(feats),
+                        True)
+
+
+def join_branches(cond: Any, uncond: Any) -> dict:
+    """State {"cache"} of 2B rows [cond; uncond]; the scalar step index is shared."""
+    return {"cache": jax.tree_util.tree_map(lambda c, u: c if c.ndim == 0 else jnp.concatenate([c, u]),
+                                            cond, uncond)}
 
 
 def cached_feed(planner: MotionPlanner, params: Any, state: dict, token, scale, guided: bool):
@@ -47,10 +80,20 @@ def cached_feed(planner: MotionPlanner, params: Any, state: dict, token, scale, 
     return combine_branches(logits, b, scale, guided), {"cache": new["cache"]}
 
 
-def full_start(planner: MotionPlanner, params: Any, text, text_mask, bev, guided: bool, length: int) -> dict:
+def branch_inputs(text, text_mask, feats, guided: bool):
+    """Duplicate the conditions for guidance: -> (text, mask, feats, drop_text, drop_bev), 2B rows if guided."""
+    b = text.shape[0]
+    if not guided:
+        none = jnp.zeros((b,), bool)
+        return text, text_mask, feats, none, none
+    drop = jnp.concatenate([jnp.zeros((b,), bool), jnp.ones((b,), bool)])
+    twice = lambda a: jnp.concatenate([a, a], axis=0)  # noqa: E731
+    return twice(text), twice(text_mask), twice(feats), drop, drop
+
+
+def full_start(planner: MotionPlanner, text, text_mask, feats, guided: bool, length: int) -> dict:
     """No-cache state: the conditions and a PAD-filled token buffer (rows, length)."""
-    del params
-    t, m, v, dt, db = branch_inputs(text, text_mask, bev, guided)
+    t, m, v, dt, db = branch_inputs(text, text_mask, feats, guided)
     pad = planner.codebook_size + 1
     return {"text": t, "mask": m, "bev": v, "drop_text": dt, "drop_bev": db,
             "tokens": jnp.full((t.shape[0], length), pad, jnp.int32), "n": jnp.zeros((), jnp.int32)}

@@ -68,10 +68,13 @@ def random_models(variant: str = "paper", text_encoder=None, seed: int = 0, expe
     window = int(data.tokens_per_window)
     # Small velocities keep random-weight motions inside the room (std 0.1 on every channel).
     stats = NormStats(mean=np.zeros(FEATURE_DIM, np.float32), std=np.full(FEATURE_DIM, 0.1, np.float32))
+    # On the device, as restored checkpoints are (numpy leaves would be copied in on every call).
+    vq_vars, pl_params, rf_params = jax.device_put((_variables(vq_cfg, seed), _variables(pl_cfg, seed + 1)["params"],
+                                                    _variables(rf_cfg, seed + 2)["params"]))
     return Models(
-        vqvae=task_vqvae.build_model(vq_cfg), vqvae_vars=_variables(vq_cfg, seed),
-        planner=planner, planner_params=_variables(pl_cfg, seed + 1)["params"],
-        refiner=build_refiner(model_block(rf_cfg)), refiner_params=_variables(rf_cfg, seed + 2)["params"],
+        vqvae=task_vqvae.build_model(vq_cfg), vqvae_vars=vq_vars,
+        planner=planner, planner_params=pl_params,
+        refiner=build_refiner(model_block(rf_cfg)), refiner_params=rf_params,
         stats=stats, text_encoder=text_encoder, image_encoder=None,
         fps=float(vq_cfg.data.fps), grid=int(vq_cfg.scene.grid), radius=float(vq_cfg.scene.radius),
         ceiling_cut=float(vq_cfg.scene.ceiling_cut), text_len=int(data.text_len), bev_size=int(data.bev_size),

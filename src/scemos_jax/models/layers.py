@@ -180,3 +180,82 @@ class Upsample2x(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         x = jnp.repeat(x, 2, axis=1)
         return Conv1D(self.features, 3, causal=self.causal)(x)
+
+
+# ---------------------------------------------------------------- streaming (one step at a time)
+# Twins of the causal layers above with the SAME parameter names, fed only the newest frames. Each
+# causal convolution keeps its last dilation·(k−1) inputs in the collection "stream"; a fresh
+# collection is zeros, which is exactly the causal left padding, so streaming a window frame by
+# frame from a fresh state equals running the causal layer over the whole window.
+
+
+class StreamConv1D(nn.Module):
+    """Streaming causal `Conv1D`: new frames (B, n, Cin) -> (B, n, features), state in "stream"."""
+
+    features: int
+    kernel_size: int = 3
+    dilation: int = 1
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        span = self.dilation * (self.kernel_size - 1)
+        conv = nn.Conv(self.features, (self.kernel_size,), kernel_dilation=(self.dilation,), padding="VALID",
+                       name="Conv_0")
+        if span == 0:
+            return conv(x)
+        held = self.variable("stream", "inputs", jnp.zeros, (x.shape[0], span, x.shape[-1]), x.dtype)
+        full = jnp.concatenate([held.value, x], axis=1)
+        held.value = full[:, -span:]
+        return conv(full)
+
+
+class StreamResBlock1D(nn.Module):
+    """Streaming twin of a causal `ResBlock1D` (its norms are per frame, so they stream as they are)."""
+
+    features: int
+    dilation: int = 1
+    kernel_size: int = 3
+    norm: str = "layer"
+    act: str = "silu"
+    num_groups: int = 32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        f = activation(self.act)
+        h = f(Norm(self.norm, self.num_groups, name="Norm_0")(x))
+        h = StreamConv1D(self.features, self.kernel_size, self.dilation, name="Conv1D_0")(h)
+        h = f(Norm(self.norm, self.num_groups, name="Norm_1")(h))
+        h = StreamConv1D(self.features, 1, name="Conv1D_1")(h)
+        return x + h
+
+
+class StreamDilatedResStack(nn.Module):
+    """Streaming twin of a causal `DilatedResStack`."""
+
+    features: int
+    depth: int = 3
+    dilation_growth: int = 3
+    norm: str = "layer"
+    act: str = "silu"
+    reverse: bool = False
+    num_groups: int = 32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        dilations = [self.dilation_growth**i for i in range(self.depth)]
+        if self.reverse:
+            dilations = dilations[::-1]
+        for i, d in enumerate(dilations):
+            x = StreamResBlock1D(self.features, d, norm=self.norm, act=self.act, num_groups=self.num_groups,
+                                 name=f"ResBlock1D_{i}")(x)
+        return x
+
+
+class StreamUpsample2x(nn.Module):
+    """Streaming twin of a causal `Upsample2x`: n new frames -> 2n new frames."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        return StreamConv1D(self.features, 3, name="Conv1D_0")(jnp.repeat(x, 2, axis=1))

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from scemos_jax.errors import ScemosError
 from scemos_jax.models.fusion import SceneFusion, scene_form
 from scemos_jax.models.layers import Conv1D, DilatedResStack, Downsample2x, Upsample2x, activation
+from scemos_jax.models.layers import StreamConv1D, StreamDilatedResStack, StreamUpsample2x
 from scemos_jax.models.quantizer import VectorQuantizer
 from scemos_jax.models.scene_encoders import GRID_SIZES, SceneEncoder, check_scene_input
 from scemos_jax.motion.layout import FEATURE_DIM
@@ -78,6 +79,35 @@ class MotionDecoder(nn.Module):
             h = Upsample2x(self.width, causal=self.causal)(h)
         h = f(Conv1D(self.width, 3, causal=self.causal)(h))
         return Conv1D(self.output_dim, 3, causal=self.causal)(h)
+
+
+class MotionDecoderStream(nn.Module):
+    """Streaming twin of a causal `MotionDecoder` with the same parameters: the newest token(s)
+    (B, n, code_dim) + their scene code -> their frames (B, n · 2**down_t, output_dim). Each causal
+    conv keeps its last inputs in collection "stream" (fresh = zeros = the causal left padding), so
+    feeding a window token by token from a fresh state equals decoding the whole window."""
+
+    width: int = 512
+    output_dim: int = FEATURE_DIM
+    down_t: int = 2
+    depth: int = 3
+    dilation_growth: int = 3
+    norm: str = "layer"
+    act: str = "silu"
+    fusion: str = "concat"
+    fusion_heads: int = 4
+
+    @nn.compact
+    def __call__(self, z: jax.Array, scene_code: jax.Array | None) -> jax.Array:
+        f = activation(self.act)
+        h = f(StreamConv1D(self.width, 3, name="Conv1D_0")(z))
+        h = SceneFusion(self.fusion, self.fusion_heads, name="SceneFusion_0")(h, scene_code)
+        for i in range(self.down_t):
+            h = StreamDilatedResStack(self.width, self.depth, self.dilation_growth, norm=self.norm, act=self.act,
+                                      reverse=True, name=f"DilatedResStack_{i}")(h)
+            h = StreamUpsample2x(self.width, name=f"Upsample2x_{i}")(h)
+        h = f(StreamConv1D(self.width, 3, name="Conv1D_1")(h))
+        return StreamConv1D(self.output_dim, 3, name="Conv1D_2")(h)
 
 
 class MotionVQVAE(nn.Module):
@@ -168,3 +198,22 @@ class MotionVQVAE(nn.Module):
         z_q, codes, aux = self.quantizer(self.encoder(x), self._token_mask(mask), train=train)
         recon = self.decoder(z_q, self.scene_encoder(scene))
         return recon, {**aux, "codes": codes}
+
+    def decode_token_streaming(self, codes_or_zq: jax.Array, scene: jax.Array | None,
+                               stream: Any = None) -> tuple[jax.Array, Any]:
+        """Decode the NEXT token(s) of a window: codes (B, n) or latents (B, n, code_dim) with their
+        scene (B, n, ...) -> (frames (B, 4n, 263), new stream state). stream: the state returned by
+        the previous call, or None at the window's start. Equals the matching frames of `decode` on
+        the whole window (causal decoder only); one token costs 1/W of a W-token window decode."""
+        if not self.causal:
+            raise ScemosError("decode_token_streaming needs a causal decoder (causal=True)")
+        z = (self.quantizer.lookup(codes_or_zq) if jnp.issubdtype(codes_or_zq.dtype, jnp.integer)
+             else codes_or_zq)
+        check_scene_input(scene, self.scene_repr, self.scene_grid, z.shape[1])
+        twin = MotionDecoderStream(self.width, self.input_dim, self.down_t, self.depth, self.dilation_growth,
+                                   self.norm, self.act, self.scene_fusion, self.fusion_heads, parent=None)
+        variables = {"params": self.variables["params"]["decoder"]}
+        if stream is not None:
+            variables["stream"] = stream
+        out, state = twin.apply(variables, z, self.scene_encoder(scene), mutable=["stream"])
+        return out, state["stream"]
