@@ -54,8 +54,7 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.scene.grid = 32  # height-map cells per side
     c.scene.radius = 0.6  # metres around the root
     c.scene.ceiling_cut = 2.0  # metres; geometry above is ignored
-    c.scene.voxel_height = 2.0  # A3: metres of the local occupancy column
-    c.scene.voxel_cells = 16  # A3: cells per side of the local occupancy grid
+    c.scene.voxel_height = 1.2  # A3: metres of the local occupancy column (0 to 1.2 m up, as TRUMANS)
 
     c.encoders = ml_collections.ConfigDict()
     c.encoders.text = "minilm"  # "minilm" (offline default) | "t5"
