@@ -212,7 +212,8 @@ def test_ground_truth_ablation_needs_poses(models, room):
 
 
 def test_bev_scenes_plan_from_another_scene_but_maps_come_from_the_own_one(models, room):
-    other = floor(boxes=[(STARTS[0, 0], STARTS[0, 1], 0.8, 0.3)])  # a platform under the start
+    # A smaller, fuller room (another BEV view) with a platform under the start.
+    other = floor(size=5.0, boxes=[(STARTS[0, 0], STARTS[0, 1], 0.8, 0.3), (1.5, 1.5, 1.0, 1.5), (1.0, 4.0, 0.5, 1.2)])
     [own] = run(models, [room], temperature=1e-4)
     [shuffled] = run(models, [room], temperature=1e-4, bev_scenes=[other])
     # The planner saw the other scene's BEV, aimed at this motion's own start.
@@ -232,3 +233,29 @@ def test_bev_scenes_plan_from_another_scene_but_maps_come_from_the_own_one(model
     np.testing.assert_array_equal(same.tokens, own.tokens)
     with pytest.raises(ScemosError, match="bev_scenes"):
         run(models, [room], bev_scenes=[room, other])
+
+
+def test_whole_window_decoding_gives_the_streamed_motion(models, room, motions):
+    [m] = run(models, [room], no_stream=True)  # the benchmark's comparison: a whole window decoded per token
+    np.testing.assert_array_equal(m.tokens, motions[0].tokens)
+    np.testing.assert_allclose(m.features, motions[0].features, rtol=1e-4, atol=1e-4)
+
+
+def test_evaluation_runs_the_shuffled_row_through_bev_scenes(models, room):
+    from ml_collections import ConfigDict
+
+    from scemos_jax.evaluate import runner
+
+    other = floor(size=5.0, boxes=[(STARTS[0, 0], STARTS[0, 1], 0.8, 0.3), (1.5, 1.5, 1.0, 1.5), (1.0, 4.0, 0.5, 1.2)])
+    scenes = {"a": room, "b": other}
+    ds = type("Scenes", (), {"scene": lambda self, sid: scenes[sid]})()
+    case = {"scene": "a", "start": STARTS[0].tolist(), "yaw": float(YAWS[0]), "frames": FRAMES, "seed": 0,
+            "instructions": TEXTS}
+    gen_cfg = ConfigDict({"batch": 1, "cfg_scale": 2.0, "temperature": 1.0, "top_k": 0, "greedy": False, "bev_every": 0})
+    assert runner._accepts_bev_scenes()
+    [shuffled] = runner.generate_cases(models, ds, [case], gen_cfg, progress=False, bev_scenes=["b"])
+    [direct] = generate(models, [room], [TEXTS], STARTS[:1], YAWS[:1], frames=FRAMES, seed=0, cfg_scale=2.0,
+                        bev_scenes=[other])
+    np.testing.assert_allclose(shuffled, direct.joints[:FRAMES], atol=1e-6)
+    [plain] = runner.generate_cases(models, ds, [case], gen_cfg, progress=False)
+    assert not np.allclose(plain, shuffled, atol=1e-3)

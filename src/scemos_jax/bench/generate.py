@@ -1,5 +1,6 @@
 """`scemos bench generate`: latency of one 80-frame motion in one scene, split into its parts, with
-and without the planner's key/value cache, and motions/s for a batch of 32 scenes.
+and without the planner's key/value cache, with the streaming decoder and with the whole window
+decoded per token (`window_decode_token_loop_s`), and motions/s for a batch of 32 scenes.
 
 Models: experiments/{vqvae,planner,refiner}.py at the variant of `--config` (default "paper"; e.g.
 `--config experiments/planner.py:tiny` takes "tiny"), random weights (timing only), MiniLM text.
@@ -48,11 +49,12 @@ def run(args) -> list[dict]:
     start, yaw = np.array([[0.0, 0.0]]), np.array([0.5])
     common = dict(frames=FRAMES, seed=0, stop_at_end=False)
 
-    def one(no_cache=False):
-        return generate(models, [room], [TEXT], start, yaw, no_cache=no_cache, **common)[0].timing
+    def one(no_cache=False, no_stream=False):
+        return generate(models, [room], [TEXT], start, yaw, no_cache=no_cache, no_stream=no_stream, **common)[0].timing
 
     wall, timing = _best(one, repeats)
     _, timing_nc = _best(lambda: one(no_cache=True), max(1, repeats // 2))
+    _, timing_ns = _best(lambda: one(no_stream=True), repeats)
     rooms = [bench_room() for _ in range(32)]
     rng = np.random.default_rng(0)
     starts = rng.uniform([-2.0, -1.5], [2.0, 1.5], size=(32, 2))
@@ -65,6 +67,7 @@ def run(args) -> list[dict]:
         "bev_render_s": timing["bev_render_s"], "bev_encode_s": timing["bev_encode_s"],
         "text_s": timing["text_s"], "refiner_s": timing["refiner_s"],
         "no_cache_token_loop_s": timing_nc["token_loop_s"],
+        "window_decode_token_loop_s": timing_ns["token_loop_s"],
         "batch32_s": batch_wall, "batch32_motions_per_s": 32.0 / batch_wall,
         "weights": "random", "encoders": models.encoders,
     }]

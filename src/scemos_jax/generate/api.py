@@ -60,14 +60,16 @@ _LOOPS: dict = {}  # compiled loops, so repeated calls with the same shapes neve
 _MAX_LOOPS = 8
 
 
-def get_loop(models: Any, sampling: Sampling, batch: int, bev_every: int | None, no_cache: bool) -> RecursiveLoop:
-    """The compiled loop for (models, batch, static sampling choices, bev_every, no_cache)."""
+def get_loop(models: Any, sampling: Sampling, batch: int, bev_every: int | None, no_cache: bool,
+             no_stream: bool = False) -> RecursiveLoop:
+    """The compiled loop for (models, batch, static sampling choices, bev_every, no_cache, no_stream)."""
     bev_every = int(bev_every or models.bev_every)
-    key = (id(models), static_key(sampling), int(batch), bev_every, bool(no_cache))
+    key = (id(models), static_key(sampling), int(batch), bev_every, bool(no_cache), bool(no_stream))
     if key not in _LOOPS or _LOOPS[key].m is not models:
         if len(_LOOPS) >= _MAX_LOOPS:
             _LOOPS.pop(next(iter(_LOOPS)))
-        _LOOPS[key] = RecursiveLoop(models, sampling, batch, bev_every=bev_every, no_cache=no_cache)
+        _LOOPS[key] = RecursiveLoop(models, sampling, batch, bev_every=bev_every, no_cache=no_cache,
+                                    no_stream=no_stream)
     return _LOOPS[key]
 
 
@@ -136,7 +138,8 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
              top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
              stop_at_end: bool = True, refine: bool = True, scene_source: str = "generated",
              ground_truth_poses: Any = None, teacher_tokens: Any = None, no_cache: bool = False,
-             bev_scenes: Sequence[Any] | None = None, progress: bool = False) -> list[GeneratedMotion]:
+             no_stream: bool = False, bev_scenes: Sequence[Any] | None = None,
+             progress: bool = False) -> list[GeneratedMotion]:
     """Generate one motion per scene (B = len(scenes)) in one batched loop.
 
     texts: a string, a list of B strings, or B lists of chained instructions. starts: (B, 2) world
@@ -148,7 +151,8 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     teacher_tokens (B, n) replaces the planner's samples; refine=False keeps the decoded root;
     bev_scenes (B scenes) renders motion b's BEVs from bev_scenes[b] instead of its own scene, aimed
     at motion b's own (current) root, while its height maps still come from scenes[b] (the
-    "SceMoS, BEV shuffled" row of the evaluation).
+    "SceMoS, BEV shuffled" row of the evaluation). For timing comparisons only: no_cache re-runs
+    the planner's prefix per token, no_stream decodes the whole window per token (same results).
     """
     t_all = time.perf_counter()
     scenes = list(scenes)
@@ -202,7 +206,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
                if uses_maps else None)
     renderers = BevRenderers(bev_distinct, models.bev_size, models.ceiling_cut)
     encode_bev = None if models.image_encoder is None else models.image_encoder.encode
-    loop = get_loop(models, sampling, b, bev_every, no_cache)
+    loop = get_loop(models, sampling, b, bev_every, no_cache, no_stream)
     try:
         result = loop.run(texts=encoded, heights=heights,
                           render_bev=lambda i, xz, yaw: renderers.render(bev_of[i], xz, yaw, seed=BEV_SEED),

@@ -41,7 +41,6 @@ from scemos_jax.errors import ScemosError
 from scemos_jax.generate import decoder_steps, planner_steps
 from scemos_jax.generate.sampling import Sampling, mask_end, sample_tokens
 from scemos_jax.models.planner import special_ids
-from scemos_jax.models.vqvae import MotionVQVAE
 from scemos_jax.motion.layout import FEATURE_DIM
 
 
@@ -90,7 +89,7 @@ class RecursiveLoop:
     """
 
     def __init__(self, models: Any, sampling: Sampling, batch: int, *, bev_every: int | None = None,
-                 no_cache: bool = False):
+                 no_cache: bool = False, no_stream: bool = False):
         self.m = models
         self.sampling = sampling
         self.batch = int(batch)
@@ -99,6 +98,7 @@ class RecursiveLoop:
         self.context = int(models.context_tokens)
         self.ids = special_ids(models.codebook_size)
         self.no_cache = bool(no_cache)
+        self.no_stream = bool(no_stream)  # decode the whole window every token (the benchmark's comparison)
         planner, vq = models.planner, models.vqvae
         self.fpt = int(vq.frames_per_token)
         if self.bev_every < 1:
@@ -132,7 +132,7 @@ class RecursiveLoop:
             token = jnp.where(use_forced, forced, token)
             emit = active & (token != end_id)
             frames, dec = decoder_steps.decode_next(vq, vq_vars, dec, jnp.minimum(token, end_id - 1), new_map,
-                                                    emit, window, uses_maps)
+                                                    emit, window, uses_maps, self.no_stream)
             logits, pstate = feed(pl_params, pstate, token, scale)
             return token, frames, emit, dec, logits, pstate
 
