@@ -2,16 +2,68 @@
 
 `tiny_dataset` is built once per session with the real DatasetWriter; tests that break a dataset
 copy it first (`broken_copy`).
+
+Speed (DESIGN §8): the session shares one persistent JAX compilation cache (a fresh temporary
+folder, removed at the end; set JAX_COMPILATION_CACHE_DIR to use your own), so that the same
+program compiled again (every `train()` call builds new jitted closures; a test's subprocesses
+compile what the test already compiled) is loaded instead of recompiled. Executables are keyed on
+the program, the XLA flags and the backend, so a hit runs exactly what a compile would give.
+The `--durations` report is kept on even when addopts are overridden, and a per-file summary of
+the slowest test files follows it.
 """
 
 from __future__ import annotations
 
+import collections
+import os
 import shutil
+import tempfile
 
-import numpy as np
-import pytest
+_OWN_JAX_CACHE = None
+if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    _OWN_JAX_CACHE = tempfile.mkdtemp(prefix="scemos-tests-jax-cache-")
+    # Set in the environment before jax is imported, so that subprocesses of the tests share it too.
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _OWN_JAX_CACHE
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
-from scemos_jax.data import Annotation, DatasetWriter, SceneMesh, SceneObject
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from scemos_jax.data import Annotation, DatasetWriter, SceneMesh, SceneObject  # noqa: E402
+
+if _OWN_JAX_CACHE is not None:  # in case a plugin imported jax before this file set the environment
+    jax.config.update("jax_compilation_cache_dir", _OWN_JAX_CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+DEFAULT_DURATIONS = 15  # as in pyproject's addopts; kept when addopts are overridden (-o addopts=)
+
+
+def pytest_configure(config):
+    if getattr(config.option, "durations", None) is None:
+        config.option.durations = DEFAULT_DURATIONS
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_terminal_summary(terminalreporter):
+    """After pytest's own `--durations` list: the slowest test files (setup + call + teardown)."""
+    per_file = collections.Counter()
+    for reports in terminalreporter.stats.values():
+        for rep in reports:
+            if isinstance(getattr(rep, "duration", None), float) and getattr(rep, "nodeid", ""):
+                per_file[rep.nodeid.split("::")[0]] += rep.duration
+    if per_file:
+        terminalreporter.write_sep("=", "slowest test files (seconds, all phases)")
+        for path, seconds in per_file.most_common(10):
+            terminalreporter.write_line(f"{seconds:8.2f}s {path}")
+
+
+def pytest_unconfigure(config):
+    # xdist workers inherit the controller's JAX_COMPILATION_CACHE_DIR: only its maker removes it.
+    if _OWN_JAX_CACHE is not None:
+        shutil.rmtree(_OWN_JAX_CACHE, ignore_errors=True)
 
 # A standing 22-joint body (SMPL order), y up, facing +z, left = +x; metres.
 REST_POSE = np.array([

@@ -16,10 +16,11 @@ TINY = dict(width=32, num_layers=1, num_heads=4, embed_dim=16, dropout=0.0)
 
 
 def make_batch():
-    ks = jax.random.split(jax.random.key(0), 2)
-    motion = jax.random.normal(ks[0], (B, T, 263))
+    # numpy draws: an eager jax.random draw compiles once per shape (about a second each on a CPU)
+    rng = np.random.default_rng(0)
+    motion = jnp.asarray(rng.standard_normal((B, T, 263)), jnp.float32)
     return {"motion": motion, "mask": jnp.ones((B, T), bool).at[0, 16:].set(False),
-            "text": jax.random.normal(ks[1], (B, LT, DT)), "text_mask": jnp.ones((B, LT), bool).at[1, 3:].set(False)}
+            "text": jnp.asarray(rng.standard_normal((B, LT, DT)), jnp.float32), "text_mask": jnp.ones((B, LT), bool).at[1, 3:].set(False)}
 
 
 def test_embeddings_are_unit_and_ignore_padding():

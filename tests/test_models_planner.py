@@ -20,11 +20,12 @@ TINY = dict(codebook_size=K, width=32, num_layers=2, num_heads=4, max_len=16, dr
 
 @pytest.fixture(scope="module")
 def inputs():
-    ks = jax.random.split(jax.random.key(0), 4)
-    tokens = jax.random.randint(ks[0], (B, L), 0, K + 3)
-    text = jax.random.normal(ks[1], (B, LT, DT))
+    # numpy draws: an eager jax.random draw compiles once per shape (about a second each on a CPU)
+    rng = np.random.default_rng(0)
+    tokens = jnp.asarray(rng.integers(0, K + 3, (B, L)), jnp.int32)
+    text = jnp.asarray(rng.standard_normal((B, LT, DT)), jnp.float32)
     text_mask = jnp.array([[1, 1, 1, 0, 0, 0], [1, 1, 1, 1, 1, 1]], bool)
-    bev = jax.random.normal(ks[2], (B, 49, DB))
+    bev = jnp.asarray(rng.standard_normal((B, 49, DB)), jnp.float32)
     return tokens, text, text_mask, bev
 
 
@@ -149,7 +150,7 @@ def test_cross_entropy_matches_numpy(inputs):
 
 def test_bev_cnn_path_and_adaptive_pooling():
     model, variables, apply = built("cnn")
-    images = jax.random.randint(jax.random.key(1), (B, 64, 64, 3), 0, 256).astype(jnp.uint8)
+    images = jnp.asarray(np.random.default_rng(1).integers(0, 256, (B, 64, 64, 3)), jnp.uint8)
     logits = apply(variables, jnp.zeros((B, L), jnp.int32), jnp.zeros((B, LT, DT)), jnp.ones((B, LT), bool), images)
     assert logits.shape == (B, L, K + 1) and np.isfinite(np.asarray(logits)).all()
     x = np.random.default_rng(0).normal(size=(1, 10, 10, 2))

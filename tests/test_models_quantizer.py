@@ -95,7 +95,7 @@ def test_straight_through_gradient_is_identity(state):
     vq = VectorQuantizer(K, D)
     z = jnp.asarray(x, jnp.float32).reshape(2, N // 2, D)
     variables = vq.init(jax.random.key(0), z)
-    g = jax.random.normal(jax.random.key(1), z.shape)
+    g = jnp.asarray(np.random.default_rng(1).standard_normal(z.shape), jnp.float32)
     grad = jax.grad(lambda zz: jnp.sum(vq.apply(variables, zz)[0] * g))(z)
     np.testing.assert_allclose(np.asarray(grad), np.asarray(g), rtol=1e-6)
     zq, codes, _ = vq.apply(variables, z)

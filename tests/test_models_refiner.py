@@ -26,17 +26,18 @@ def test_root_invariant_features_match_numpy():
 
 def test_refiner_is_blind_to_the_trajectory_channels():
     model = TrajectoryRefiner(width=32, num_stacks=1, depth=2)
-    ks = jax.random.split(jax.random.key(0), 3)
-    x = jax.random.normal(ks[0], (B, T, 263))
+    # numpy draws: an eager jax.random draw compiles once per shape (about a second each on a CPU)
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.standard_normal((B, T, 263)), jnp.float32)
     variables = numpy_variables(model, x)
     apply = jax.jit(model.apply)
     base = np.asarray(apply(variables, x))
     assert base.shape == (B, T, 3)
     # A different trajectory: new root channels (yaw vel, planar vel, height) and the same extra
     # velocity added to every joint (the root moves, the body does not).
-    shift = jax.random.normal(ks[1], (B, T, 1, 3))
+    shift = jnp.asarray(rng.standard_normal((B, T, 1, 3)), jnp.float32)
     vel = x[..., 193:259].reshape(B, T, 22, 3) + shift
-    moved = x.at[..., 0:4].set(jax.random.normal(ks[2], (B, T, 4))).at[..., 193:259].set(vel.reshape(B, T, 66))
+    moved = x.at[..., 0:4].set(jnp.asarray(rng.standard_normal((B, T, 4)), jnp.float32)).at[..., 193:259].set(vel.reshape(B, T, 66))
     np.testing.assert_allclose(np.asarray(apply(variables, moved)), base, rtol=1e-4, atol=1e-4)
     # ... while the body's own motion does matter.
     assert np.abs(np.asarray(apply(variables, x.at[..., 4:67].add(0.5))) - base).max() > 1e-3
@@ -45,8 +46,7 @@ def test_refiner_is_blind_to_the_trajectory_channels():
 
 def test_refiner_loss_falls_with_adam():
     model = TrajectoryRefiner(width=32, num_stacks=1, depth=2)
-    ks = jax.random.split(jax.random.key(2), 2)
-    motion = jax.random.normal(ks[0], (B, T, 263))
+    motion = jnp.asarray(np.random.default_rng(2).standard_normal((B, T, 263)), jnp.float32)
     # A learnable target: a fixed smooth function of the visible features.
     traj = jnp.tanh(motion[..., 4:7] + 0.5 * motion[..., 259:262])
     batch = {"motion": motion, "trajectory": traj, "mask": jnp.ones((B, T)).at[0, 30:].set(0.0)}

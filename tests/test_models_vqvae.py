@@ -18,23 +18,29 @@ TINY = dict(width=32, code_dim=16, codebook_size=64, depth=2, scene_grid=G, scen
             scene_cell_patch=2)
 
 
-def scene_for(repr_, key, batch=B):
+# Test inputs come from numpy: an eager jax.random draw compiles per shape, 0.6 s for the motion
+# and 6 s for a (2, 20, 16, 16, 16) voxel batch on a CPU.
+def scene_for(repr_, seed, batch=B):
     if repr_ == "none":
         return None
     shape = (batch, N) + (G,) * (2 if repr_ == "heightmap" else 3)
-    return jax.random.uniform(key, shape)
+    return jnp.asarray(np.random.default_rng(seed).uniform(size=shape), jnp.float32)
+
+
+def random_codes(seed, shape):
+    return jnp.asarray(np.random.default_rng(seed).integers(0, 64, shape), jnp.int32)
 
 
 @pytest.fixture(scope="module")
 def motion():
-    return jax.random.normal(jax.random.key(0), (B, T, 263))
+    return jnp.asarray(np.random.default_rng(0).standard_normal((B, T, 263)), jnp.float32)
 
 
 @functools.lru_cache(maxsize=None)
 def built(repr_="heightmap", fusion="concat", causal=True):
     model = MotionVQVAE(**TINY, scene_repr=repr_, scene_fusion=fusion, causal=causal)
     x = jnp.zeros((B, T, 263))
-    variables = numpy_variables(model, x, scene_for(repr_, jax.random.key(2)))
+    variables = numpy_variables(model, x, scene_for(repr_, 2))
     decode = jax.jit(lambda v, c, s: model.apply(v, c, s, method=MotionVQVAE.decode))
     return model, variables, decode
 
@@ -43,16 +49,18 @@ def built(repr_="heightmap", fusion="concat", causal=True):
                                           ("heightmap", "cross_attention"), ("voxel", "concat"),
                                           ("voxel", "cross_attention"), ("none", "concat")])
 def test_shapes_dtypes_and_codes(motion, repr_, fusion):
-    model, variables, _ = built(repr_, fusion)
-    scene = scene_for(repr_, jax.random.key(3))
+    model, variables, decode = built(repr_, fusion)
+    scene = scene_for(repr_, 3)
 
     @jax.jit
-    def run(v, x, s):  # one compilation for the forward, encode and decode
+    def run(v, x, s):  # one compilation for the forward and encode
         recon, aux = model.apply(v, x, s)
         codes, zq = model.apply(v, x, method=MotionVQVAE.encode)
-        return recon, aux, codes, zq, model.apply(v, codes, s, method=MotionVQVAE.decode)
+        return recon, aux, codes, zq
 
-    recon, aux, codes, zq, from_codes = run(variables, motion, scene)
+    recon, aux, codes, zq = run(variables, motion, scene)
+    # The cached jitted decode: the height-map models share its compilation with the causality tests.
+    from_codes = decode(variables, codes, scene)
     assert recon.shape == (B, T, 263) and recon.dtype == jnp.float32
     assert aux["codes"].shape == (B, N) and aux["codes"].dtype == jnp.int32
     assert np.isfinite(np.asarray(recon)).all()
@@ -64,12 +72,11 @@ def test_shapes_dtypes_and_codes(motion, repr_, fusion):
 @pytest.mark.parametrize("fusion", ["concat", "film", "cross_attention"])
 def test_decoder_is_causal_per_token(fusion):
     model, variables, decode = built("heightmap", fusion)
-    k1, k2, k3 = jax.random.split(jax.random.key(4), 3)
-    codes = jax.random.randint(k1, (B, N), 0, 64)
-    maps = scene_for("heightmap", k2)
+    codes = random_codes(41, (B, N))
+    maps = scene_for("heightmap", 42)
     base = np.asarray(decode(variables, codes, maps))
     t = 7  # change the codes and maps of tokens > t: frames of tokens <= t must not move
-    codes2 = codes.at[:, t + 1:].set(jax.random.randint(k3, (B, N - t - 1), 0, 64))
+    codes2 = codes.at[:, t + 1:].set(random_codes(43, (B, N - t - 1)))
     maps2 = maps.at[:, t + 1:].add(1.0)
     out = np.asarray(decode(variables, codes2, maps2))
     np.testing.assert_allclose(out[:, : 4 * (t + 1)], base[:, : 4 * (t + 1)], rtol=1e-5, atol=1e-5)
@@ -78,8 +85,8 @@ def test_decoder_is_causal_per_token(fusion):
 
 def test_noncausal_ablation_sees_the_future():
     model, variables, decode = built("heightmap", "concat", causal=False)
-    codes = jax.random.randint(jax.random.key(5), (B, N), 0, 64)
-    maps = scene_for("heightmap", jax.random.key(6))
+    codes = random_codes(5, (B, N))
+    maps = scene_for("heightmap", 6)
     base = np.asarray(decode(variables, codes, maps))
     out = np.asarray(decode(variables, codes, maps.at[:, 8:].add(1.0)))
     assert np.abs(out[:, 28:32] - base[:, 28:32]).max() > 1e-4
@@ -87,12 +94,11 @@ def test_noncausal_ablation_sees_the_future():
 
 def test_token_by_token_decoding_equals_window_decoding():
     model, variables, decode = built("heightmap", "concat")
-    k1, k2, k3 = jax.random.split(jax.random.key(7), 3)
-    codes = jax.random.randint(k1, (B, N), 0, 64)
-    maps = scene_for("heightmap", k2)
+    codes = random_codes(71, (B, N))
+    maps = scene_for("heightmap", 72)
     window = np.asarray(decode(variables, codes, maps))
     step = jax.jit(lambda c, s, t: model.apply(variables, c, s, t, method=MotionVQVAE.decode_token))
-    junk_codes = jax.random.randint(k3, (B, N), 0, 64)
+    junk_codes = random_codes(73, (B, N))
     frames = []
     for t in range(N):
         # Only tokens <= t are known during generation; later entries hold junk.
@@ -105,7 +111,7 @@ def test_token_by_token_decoding_equals_window_decoding():
 
 def test_model_init_gives_the_documented_collections(motion):
     model = MotionVQVAE(**TINY)
-    variables = jax.jit(model.init)(jax.random.key(1, impl="unsafe_rbg"), motion, scene_for("heightmap", jax.random.key(2)))
+    variables = jax.jit(model.init)(jax.random.key(1, impl="unsafe_rbg"), motion, scene_for("heightmap", 2))
     assert set(variables) == {"params", "codebook"}
     cb = variables["codebook"]["quantizer"]
     assert cb["codebook"].shape == (64, 16) and cb["embed_sum"].shape == (64, 16)
@@ -125,7 +131,7 @@ def test_bad_inputs_raise_clear_errors(motion):
 
 def test_vqvae_loss_falls_with_adam(motion):
     model, variables, _ = built("heightmap", "concat")
-    batch = {"motion": motion, "heightmap": scene_for("heightmap", jax.random.key(8)),
+    batch = {"motion": motion, "heightmap": scene_for("heightmap", 8),
              "mask": jnp.ones((B, T)).at[1, 60:].set(0.0)}
     opt = optax.adam(3e-3)
 
