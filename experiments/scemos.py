@@ -105,6 +105,7 @@ def get_config(arg=None):
         # A minute or two here: the tiny single-model configs (20 steps each), few cases.
         c.evaluate.max_cases = 8
         c.evaluate.max_frames = 40
+        c.planner.data.bev_capture_stride = 30  # renders dominate `prepare`; one per second is plenty here
         c.generate.batch = 8
     elif variant == "demo":
         # Sized for `make demo` on a 2-core CPU (synth + every stage + samples < 15 min): tiny

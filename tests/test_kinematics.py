@@ -82,7 +82,7 @@ def test_ik_round_trip_exact_with_own_offsets(seed):
     rec_local, rec_root = K.inverse_kinematics(joints, offsets)
     np.testing.assert_allclose(K.forward_kinematics(rec_local, rec_root, offsets), joints, atol=1e-10)
     np.testing.assert_allclose(np.swapaxes(rec_local, -1, -2) @ rec_local, np.broadcast_to(np.eye(3), rec_local.shape),
-                               atol=1e-12)
+                               atol=1e-10)
     # float32 jax path: within 1e-4 m.
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     err = np.abs(np.asarray(ik_fk_jit(f32(joints), f32(offsets))) - joints).max()

@@ -13,6 +13,7 @@ import contextlib
 import json
 import os
 import secrets
+import threading
 from typing import Any, Iterator
 
 import numpy as np
@@ -90,3 +91,20 @@ def atomic_save_npy(path: os.PathLike | str, array: np.ndarray) -> None:
     """`np.save` (no pickled objects) written atomically."""
     with atomic_open(path, "wb", fsync=False) as f:
         np.save(f, np.asarray(array), allow_pickle=False)
+
+
+# CPython 3.11's `ast` is not thread-safe ("AST constructor recursion depth mismatch"), and numpy
+# parses every .npy header with `ast.literal_eval`: the input pipeline's reader threads serialise here.
+_NPY_HEADER_LOCK = threading.Lock()
+
+
+def load_npy(path: str, mmap_mode: str | None = None) -> np.ndarray:
+    """`np.load` of one .npy file without pickles, safe to call from several threads at once."""
+    with _NPY_HEADER_LOCK:
+        return np.load(path, mmap_mode=mmap_mode, allow_pickle=False)
+
+
+def load_npz(path: str) -> dict[str, np.ndarray]:
+    """Every array of an .npz (no pickles), read under the same lock as `load_npy`."""
+    with _NPY_HEADER_LOCK, np.load(path, allow_pickle=False) as z:
+        return {name: z[name] for name in z.files}

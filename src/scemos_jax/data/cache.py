@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from scemos_jax.errors import DataError, ScemosError
+from scemos_jax.io_utils import load_npy
 from scemos_jax.motion import layout
 from scemos_jax.motion.normalize import NormStats, load_stats
 
@@ -233,7 +234,7 @@ def read_meta(directory: str) -> dict:
 def load_array(directory: str, name: str, mmap: bool = True) -> np.ndarray:
     path = os.path.join(directory, name)
     try:
-        return np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+        return load_npy(path, mmap_mode="r" if mmap else None)
     except FileNotFoundError:
         raise DataError(f"{path}: cache file is missing (run `scemos prepare`)") from None
     except ValueError as exc:

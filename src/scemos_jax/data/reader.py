@@ -16,6 +16,7 @@ import numpy as np
 
 from scemos_jax.data.types import FORMAT_NAME, FORMAT_VERSION, SPLITS, Annotation, SceneMesh, SceneObject
 from scemos_jax.errors import DataError
+from scemos_jax.io_utils import load_npy, load_npz
 from scemos_jax.skeleton import NUM_JOINTS
 
 # Faces of the room structure (floor, walls) get this colour in `Scene.mesh`.
@@ -47,7 +48,7 @@ def load_npy_mmap(path: str, row_shape: Optional[tuple] = None, rows: Optional[i
     if not os.path.isfile(path):
         raise DataError(f"{path}: file is missing")
     try:
-        array = np.load(path, mmap_mode="r", allow_pickle=False)
+        array = load_npy(path, mmap_mode="r")
     except (ValueError, OSError) as exc:
         raise DataError(f"{path}: unreadable or truncated array ({exc})") from None
     if row_shape is not None and tuple(array.shape[1:]) != tuple(row_shape):
@@ -123,8 +124,8 @@ class Scene:
         if not os.path.isfile(path):
             raise DataError(f"{path}: file is missing")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                return SceneMesh(vertices=z["vertices"], faces=z["faces"], face_instance=z["face_instance"])
+            z = load_npz(path)
+            return SceneMesh(vertices=z["vertices"], faces=z["faces"], face_instance=z["face_instance"])
         except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
             raise DataError(f"{path}: unreadable mesh ({exc})") from None
 
