@@ -31,7 +31,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import torch_planner  # noqa: E402
 import torch_vqvae  # noqa: E402
 
-from scemos_jax.bench.train import _flops, cpu_peak_flops  # noqa: E402
+from scemos_jax.bench.train import compile_synthetic_step, cpu_peak_flops  # noqa: E402
 from scemos_jax.configs import load_config  # noqa: E402
 
 
@@ -94,28 +94,10 @@ def hand_flops_planner(config, batch: int) -> dict:
 
 
 def build_ours(config, batch_size: int):
-    from scemos_jax.train.loop import init_state, make_train_step
-    from scemos_jax.train.optim import learning_rate_schedule, make_optimizer
-    from scemos_jax.train.sharding import make_mesh, replicate, shard_batch
-    from scemos_jax.train.state import host_copy
-    from scemos_jax.train.synthetic_source import synthetic_data
-    from scemos_jax.train.tasks import get_task
-
-    task = get_task(config)
-    task = get_task(config, data=synthetic_data(task.batch_spec, seed=int(config.seed)))
-    mesh = make_mesh()
-    it = task.make_data(config, batch_size, 0, 1)
-    host_batches = [next(it) for _ in range(2)]
-    batches = [shard_batch(b, mesh) for b in host_batches]
-    total = int(config.total_steps)
-    tx = make_optimizer(config.optimizer, total)
-    state = init_state(config, task, tx, mesh, batches[0])
-    rng = replicate(host_copy(state.rng), mesh)
-    step = make_train_step(task, tx, learning_rate_schedule(config.optimizer, total), mesh)
-    t0 = time.perf_counter()
-    compiled = step.lower(state, batches[0], rng).compile()
-    compile_s = time.perf_counter() - t0
-    n_params = sum(int(np.prod(x.shape)) for x in jax.tree.leaves(state.params))
+    built = compile_synthetic_step(config, batch_size)
+    compiled, batches, rng = built.compiled, built.batches, built.rng
+    n_params = sum(int(np.prod(x.shape)) for x in jax.tree.leaves(built.state.params))
+    state, host_batches, compile_s = built.state, built.host_batches, built.compile_s
     box = {"state": state, "i": 0}
 
     def run(steps: int) -> None:
@@ -124,7 +106,7 @@ def build_ours(config, batch_size: int):
             box["i"] += 1
         jax.block_until_ready((box["state"], metrics))
 
-    return run, host_batches, n_params, compile_s, _flops(compiled)
+    return run, host_batches, n_params, compile_s, built.flops
 
 
 def build_theirs(config, host_batches):

@@ -8,6 +8,9 @@ function the training loop runs.
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Any
+
 import os
 import time
 
@@ -67,7 +70,22 @@ def _flops(compiled) -> float | None:
     return float(cost["flops"]) if cost and "flops" in cost else None
 
 
-def measure(config, repeats: int) -> dict:
+@dataclasses.dataclass
+class CompiledStep:
+    """A train step compiled for random batches of the config's shapes (benchmarks only)."""
+
+    task_name: str
+    compiled: Any          # the AOT-compiled step: (state, batch, rng) -> (state, metrics)
+    state: Any
+    batches: list          # two device batches, alternated
+    host_batches: list     # the same batches as numpy (for a reference implementation)
+    rng: Any
+    compile_s: float
+    flops: float | None
+
+
+def compile_synthetic_step(config, batch_size: int) -> CompiledStep:
+    """Build the task's real train step on random batches of the right shapes and compile it."""
     from scemos_jax.train.loop import init_state, make_train_step
     from scemos_jax.train.optim import learning_rate_schedule, make_optimizer
     from scemos_jax.train.sharding import local_batch_size, make_mesh, replicate, shard_batch
@@ -78,20 +96,27 @@ def measure(config, repeats: int) -> dict:
     task = get_task(config)
     task = get_task(config, data=synthetic_data(task.batch_spec, seed=int(config.seed)))
     mesh = make_mesh()
-    batch_size = int(config.batch_size)
     it = task.make_data(config, local_batch_size(batch_size, mesh), jax.process_index(), jax.process_count())
-    batches = [shard_batch(next(it), mesh) for _ in range(2)]
+    host_batches = [next(it) for _ in range(2)]
+    batches = [shard_batch(b, mesh) for b in host_batches]
     total = int(config.total_steps)
     tx = make_optimizer(config.optimizer, total)
     state = init_state(config, task, tx, mesh, batches[0])
     rng = replicate(host_copy(state.rng), mesh)
     step = make_train_step(task, tx, learning_rate_schedule(config.optimizer, total), mesh)
-
     t0 = time.perf_counter()
     compiled = step.lower(state, batches[0], rng).compile()
     compile_s = time.perf_counter() - t0
-    flops = _flops(compiled)
-    state, metrics = compiled(state, batches[1], rng)  # warm-up
+    return CompiledStep(task.name, compiled, state, batches, host_batches, rng, compile_s, _flops(compiled))
+
+
+def measure(config, repeats: int) -> dict:
+    from scemos_jax.train.state import host_copy
+
+    batch_size = int(config.batch_size)
+    built = compile_synthetic_step(config, batch_size)
+    compiled, batches, rng, compile_s, flops = built.compiled, built.batches, built.rng, built.compile_s, built.flops
+    state, metrics = compiled(built.state, batches[1], rng)  # warm-up
     jax.block_until_ready(metrics)
     times = []
     for _ in range(max(int(repeats), 1)):
@@ -102,7 +127,7 @@ def measure(config, repeats: int) -> dict:
         times.append((time.perf_counter() - t0) / STEPS_PER_REPEAT)
     best = min(times)
     record = {
-        "benchmark": "train", "task": task.name, "variant": str(config.get("variant", "")),
+        "benchmark": "train", "task": built.task_name, "variant": str(config.get("variant", "")),
         "batch_size": batch_size, "samples_per_s": batch_size / best, "step_s": best,
         "step_s_all": times, "compile_s": compile_s, "flops_per_step": flops,
         "backend": jax.default_backend(), "device_count": jax.device_count(),
