@@ -9,57 +9,17 @@ a temp name) and writes `meta.json` last, which marks the part complete; the chu
 from __future__ import annotations
 
 import concurrent.futures
-import json
 import multiprocessing
 import os
 import shutil
 import sys
-import tempfile
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
 
 from scemos_jax.data.cache import META
-
-
-def atomic_save_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
-    directory = os.path.dirname(path)
-    fd, tmp = tempfile.mkstemp(prefix=".chunk-", suffix=".npz.tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_save_npy(path: str, array: np.ndarray) -> None:
-    directory = os.path.dirname(path)
-    fd, tmp = tempfile.mkstemp(prefix=".array-", suffix=".npy.tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.save(f, np.asarray(array), allow_pickle=False)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_json(path: str, data: Any) -> None:
-    directory = os.path.dirname(path)
-    fd, tmp = tempfile.mkstemp(prefix=".meta-", suffix=".json.tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=1, sort_keys=True)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+from scemos_jax.io_utils import atomic_path, atomic_save_npy, atomic_save_npz, atomic_write_json  # noqa: F401 (re-exported)
 
 
 def _concat_to_npy(paths: list[str], name: str, out_path: str) -> None:
@@ -70,16 +30,15 @@ def _concat_to_npy(paths: list[str], name: str, out_path: str) -> None:
             shapes.append(a.shape)
             dtype = a.dtype
     total = sum(s[0] for s in shapes)
-    tmp = out_path + ".tmp.npy"
-    out = np.lib.format.open_memmap(tmp, mode="w+", dtype=dtype, shape=(total,) + tuple(shapes[0][1:]))
-    row = 0
-    for p, s in zip(paths, shapes):
-        with np.load(p, allow_pickle=False) as z:
-            out[row:row + s[0]] = z[name]
-        row += s[0]
-    out.flush()
-    del out
-    os.replace(tmp, out_path)
+    with atomic_path(out_path) as tmp:
+        out = np.lib.format.open_memmap(tmp, mode="w+", dtype=dtype, shape=(total,) + tuple(shapes[0][1:]))
+        row = 0
+        for p, s in zip(paths, shapes):
+            with np.load(p, allow_pickle=False) as z:
+                out[row:row + s[0]] = z[name]
+            row += s[0]
+        out.flush()
+        del out
 
 
 def build_chunks(directory: str, num_items: int, chunk_size: int, compute: Callable, args: tuple,

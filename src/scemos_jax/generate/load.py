@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import sys
 from typing import Any
 
 import jax
@@ -108,6 +109,9 @@ def restore_variables(train_workdir: str | pathlib.Path, expected_task: str | No
                 state: TrainState = out["state"]
                 if state_digest(state) != out["meta"]["digest"]:
                     raise ValueError("state digest mismatch (garbled bytes)")
+                if problems:  # never fall back to an older checkpoint silently
+                    print(f"{ckpt_dir}: using step {step}; newer checkpoints unreadable ({'; '.join(problems)})",
+                          file=sys.stderr)
                 return config, {"params": state.params, **state.extra}
             except Exception as exc:  # any read failure: try the previous checkpoint
                 problems.append(f"step {step}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")

@@ -124,6 +124,12 @@ class ResBlock1D(nn.Module):
         return x + h
 
 
+def stack_dilations(depth: int, growth: int, reverse: bool) -> list[int]:
+    """Dilations of a residual stack: growth**0 … growth**(depth-1), large to small when `reverse`."""
+    dilations = [growth**i for i in range(depth)]
+    return dilations[::-1] if reverse else dilations
+
+
 class DilatedResStack(nn.Module):
     """`depth` residual units with dilations growth**0, growth**1, ... (reversed when `reverse`).
 
@@ -141,9 +147,7 @@ class DilatedResStack(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        dilations = [self.dilation_growth**i for i in range(self.depth)]
-        if self.reverse:
-            dilations = dilations[::-1]
+        dilations = stack_dilations(self.depth, self.dilation_growth, self.reverse)
         for d in dilations:
             x = ResBlock1D(self.features, d, causal=self.causal, norm=self.norm, act=self.act,
                            num_groups=self.num_groups)(x)
@@ -242,9 +246,7 @@ class StreamDilatedResStack(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        dilations = [self.dilation_growth**i for i in range(self.depth)]
-        if self.reverse:
-            dilations = dilations[::-1]
+        dilations = stack_dilations(self.depth, self.dilation_growth, self.reverse)
         for i, d in enumerate(dilations):
             x = StreamResBlock1D(self.features, d, norm=self.norm, act=self.act, num_groups=self.num_groups,
                                  name=f"ResBlock1D_{i}")(x)
