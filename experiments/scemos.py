@@ -7,8 +7,8 @@ The top-level `data` and `encoders` blocks are copied into every model block whe
 (scemos_jax.pipeline.blocks), so the models never disagree on the dataset, frame rate or encoders.
 
 Variants: tiny (whole pipeline in a minute or two on a 2-core CPU), demo (`make demo`: synth +
-pipeline + samples within 15 minutes there), synthetic (a few CPU hours on the full procedural
-world), paper (the paper's model sizes and schedules).
+pipeline + samples within 15 minutes there), synthetic (about two hours on the 2-core CPU sandbox, the
+full procedural world), paper (the paper's model sizes and schedules).
 
 Usage: scemos pipeline --config experiments/scemos.py:tiny --workdir W --config.data.root=DATA
 """
@@ -127,5 +127,27 @@ def get_config(arg=None):
         c.evaluate.max_cases = 16
         c.evaluate.max_frames = 200
     elif variant == "synthetic":
-        c.evaluate.max_cases = 128
+        # The real run of issue 5 §5, sized to finish in about two hours on the 2-core CPU sandbox
+        # (BENCHMARKS.md has the measured stage times): models between demo and paper widths, a few
+        # thousand steps each. The single-model `synthetic` configs keep their longer schedules for
+        # machines with more cores.
+        for block in (c.tokenizer, c.baselines.a1_tokenizer):
+            _steps(block, 2500, log_every=50, checkpoint_every=500, batch=32)
+            block.model.width = 128
+            block.model.codebook_size = 256
+            block.model.code_dim = 64
+            block.optimizer.warmup_steps = 200
+        c.planner.model.codebook_size = 256
+        c.planner.model.width = 128
+        c.planner.data.bev_size = 64  # 12 cm pixels over an 8 m room: furniture and the marker show
+        c.planner.data.bev_capture_stride = 30
+        c.planner.data.text_len = 16
+        c.planner.model.bev_cnn_widths = (32, 64, 128, 128)
+        c.planner.model.bev_cnn_dim = 128
+        c.planner.optimizer.warmup_steps = 200
+        _steps(c.planner, 2000, log_every=50, checkpoint_every=500, batch=32)
+        for block in (c.refiner, c.evaluator):
+            _steps(block, 1000, log_every=50, checkpoint_every=500, batch=32)
+            block.optimizer.warmup_steps = 100
+        c.evaluate.max_cases = 64
     return c
