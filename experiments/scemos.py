@@ -91,6 +91,7 @@ def get_config(arg=None):
     c.evaluate.min_frames = 16
     c.evaluate.seed = 0
     c.evaluate.shuffled_bev = True  # the "SceMoS, BEV shuffled across cases" row
+    c.evaluate.without_refiner = True  # the "SceMoS without refiner" row (same samples, decoded root kept)
     c.evaluate.voxel = 0.02  # metres: the penetration grid (TRUMANS ships 2 cm voxels)
 
     # Optional baselines: A1 = the scene-agnostic tokenizer (scene.repr = none) with its own

@@ -51,7 +51,7 @@ def test_every_model_trained_on_pipeline_data(pipeline_run):
 def test_report_has_the_tables(pipeline_run):
     _, work = pipeline_run
     report = json.loads((work / "report.json").read_text())
-    for row in ("ground truth", "SceMoS"):
+    for row in ("ground truth", "SceMoS", "SceMoS without refiner"):
         assert set(METRICS) <= set(report["table1"][row])
     assert report["encoders"]["text"]["pretrained"] is True
     assert {"mpjpe_mm", "mpjve_mm"} <= set(next(iter(report["table2"].values())))

@@ -259,3 +259,20 @@ def test_evaluation_runs_the_shuffled_row_through_bev_scenes(models, room):
     np.testing.assert_allclose(shuffled, direct.joints[:FRAMES], atol=1e-6)
     [plain] = runner.generate_cases(models, ds, [case], gen_cfg, progress=False)
     assert not np.allclose(plain, shuffled, atol=1e-3)
+
+
+def test_evaluation_keeps_the_unrefined_samples_for_the_without_refiner_row(models, room):
+    from ml_collections import ConfigDict
+
+    from scemos_jax.evaluate import runner
+
+    ds = type("Scenes", (), {"scene": lambda self, sid: room})()
+    case = {"scene": "a", "start": STARTS[0].tolist(), "yaw": float(YAWS[0]), "frames": FRAMES, "seed": 0,
+            "instructions": TEXTS}
+    gen_cfg = ConfigDict({"batch": 1, "cfg_scale": 2.0, "temperature": 1.0, "top_k": 0, "greedy": False, "bev_every": 0})
+    unrefined = []
+    [refined] = runner.generate_cases(models, ds, [case], gen_cfg, progress=False, unrefined=unrefined)
+    [raw] = generate(models, [room], [TEXTS], STARTS[:1], YAWS[:1], frames=FRAMES, seed=0, cfg_scale=2.0,
+                     refine=False)
+    np.testing.assert_allclose(unrefined[0], raw.joints[:FRAMES], atol=1e-6)
+    assert not np.allclose(refined, unrefined[0], atol=1e-3)  # the refiner did move the root

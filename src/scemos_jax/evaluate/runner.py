@@ -1,7 +1,8 @@
 """`scemos evaluate`: run every manifest case through each method and score it (docs/evaluation.md).
 
-Rows of Table 1: "SceMoS" (W's models, scene read online from the generated motion), "ground
-truth" (the test motion of each case: the reference row), "A1" (the scene-agnostic baseline, when
+Rows of Table 1: "SceMoS" (W's models, scene read online from the generated motion), "SceMoS
+without refiner" (the same samples with the decoded root velocities kept), "ground truth" (the
+test motion of each case: the reference row), "A1" (the scene-agnostic baseline, when
 W/baselines/a1 is trained) and "SceMoS, BEV shuffled" (each case planned with another case's BEV;
 only when `generate()` accepts `bev_scenes`). Table 2: reconstruction of each trained tokenizer.
 """
@@ -53,9 +54,11 @@ def ground_truth_motions(ds, cases: list, fps: float) -> list[np.ndarray]:
     return out
 
 
-def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=None) -> list[np.ndarray]:
+def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=None,
+                   unrefined: list | None = None) -> list[np.ndarray]:
     """Generated world joints (T, 22, 3) per case, in batches of gen_cfg.batch; a batch's sampling
-    seed is the seed of its first case, its frame budget the longest case's."""
+    seed is the seed of its first case, its frame budget the longest case's. `unrefined`, when a
+    list, receives the same motions before the refiner replaced their root velocities."""
     from scemos_jax.generate import generate
 
     batch = max(1, int(gen_cfg.get("batch", 8)))
@@ -73,6 +76,8 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
             kwargs["bev_scenes"] = [ds.scene(bev_scenes[b0 + i]) for i in range(len(group))]
         motions = generate(models, scenes, [c["instructions"] for c in group], **kwargs)
         out += [np.asarray(m.joints, np.float64)[:c["frames"]] for m, c in zip(motions, group)]
+        if unrefined is not None:
+            unrefined += [np.asarray(m.unrefined_joints, np.float64)[:c["frames"]] for m, c in zip(motions, group)]
         bar.update(len(group))
     bar.close()
     return out
@@ -140,8 +145,12 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
     gt_emb = embedder.embed(gt, fps)
     rows = {"ground truth": score_row(gt, gt_emb, embedder, cases, scenes, fps, self_reference=True)}
     models = load_models(w)
-    rows["SceMoS"] = score_row(generate_cases(models, ds, cases, config.generate, progress), gt_emb, embedder,
-                               cases, scenes, fps)
+    unrefined = []
+    rows["SceMoS"] = score_row(generate_cases(models, ds, cases, config.generate, progress, unrefined=unrefined),
+                               gt_emb, embedder, cases, scenes, fps)
+    if bool(ev.get("without_refiner", True)) and models.refiner is not None:
+        # The same samples with the decoded root kept: what the refiner changes, and nothing else.
+        rows["SceMoS without refiner"] = score_row(unrefined, gt_emb, embedder, cases, scenes, fps)
     if bool(ev.get("shuffled_bev", True)):
         if _accepts_bev_scenes():
             perm = np.random.default_rng(int(ev.seed)).permutation(len(cases))
