@@ -2,6 +2,13 @@
 and without the planner's key/value cache, with the streaming decoder and with the whole window
 decoded per token (`window_decode_token_loop_s`), and motions/s for a batch of 32 scenes.
 
+`planner_weights_floor_s`: the floor of the planner's part of the token loop on this machine, the
+time of bare matrix-vector products over the very weights a cached planner step reads (every
+transformer block and the head, one product per kernel, the guided rows), times the tokens of one
+motion. At paper size those weights are about 100 MB of float32 per token, so the step is bound by
+memory bandwidth, not FLOPs; the gap between `token_loop_s` and this floor is what the loop itself
+(attention over the cache, sampling, the decoder, the host) adds.
+
 Models: experiments/{vqvae,planner,refiner}.py at the variant of `--config` (default "paper"; e.g.
 `--config experiments/planner.py:tiny` takes "tiny"), random weights (timing only), MiniLM text.
 The scene is `bench/sensing.bench_room()`; the batch uses 32 separate copies of it (32 tiles in
@@ -37,6 +44,30 @@ def _best(fn, repeats: int):
     return min(runs, key=lambda r: r[0])
 
 
+def per_token_kernels(planner_params) -> list[np.ndarray]:
+    """The kernels a cached planner step multiplies by (every transformer block's, the head's), as
+    (in, out) matrices: DenseGeneral's (in, heads, head_dim) and (heads, head_dim, out) flattened."""
+    kernels = []
+    for path, leaf in jax.tree_util.tree_flatten_with_path(planner_params)[0]:
+        names = [str(getattr(k, "key", k)) for k in path]
+        if names[-1] == "kernel" and (names[0].startswith("blocks_") or names[0] == "head"):
+            w = np.asarray(leaf, np.float32)
+            in_dim = w.shape[0] if names[-2] != "out" else int(np.prod(w.shape[:-1]))
+            kernels.append(w.reshape(in_dim, -1))
+    return kernels
+
+
+def planner_weights_floor_s(planner_params, rows: int, tokens: int, repeats: int) -> float:
+    """Seconds for `tokens` rounds of x @ W, x of `rows` rows, over `per_token_kernels`."""
+    import jax.numpy as jnp
+
+    kernels = [jnp.asarray(w) for w in per_token_kernels(planner_params)]
+    xs = [jnp.ones((rows, w.shape[0]), jnp.float32) for w in kernels]
+    products = jax.jit(lambda ws, xs: sum(jnp.sum(x @ w) for x, w in zip(xs, ws)))
+    seconds, _ = _best(lambda: jax.block_until_ready(products(kernels, xs)), max(3, repeats * 3))
+    return seconds * tokens
+
+
 def run(args) -> list[dict]:
     from scemos_jax.bench.sensing import bench_room
     from scemos_jax.generate import generate
@@ -60,6 +91,9 @@ def run(args) -> list[dict]:
     starts = rng.uniform([-2.0, -1.5], [2.0, 1.5], size=(32, 2))
     yaws = rng.uniform(-np.pi, np.pi, size=32)
     batch_wall, _ = _best(lambda: generate(models, rooms, [TEXT] * 32, starts, yaws, **common), min(repeats, 2))
+    rows = 2 if float(models.sampling.get("guidance_scale", 1.0)) != 1.0 else 1
+    floor_s = planner_weights_floor_s(models.planner_params, rows, -(-FRAMES // int(models.vqvae.frames_per_token)),
+                                      repeats)
     return [{
         "name": "generate", "variant": variant, "frames": FRAMES, "fps": models.fps,
         "cfg_scale": float(models.sampling.get("guidance_scale", 1.0)), "device": jax.devices()[0].platform,
@@ -68,6 +102,7 @@ def run(args) -> list[dict]:
         "text_s": timing["text_s"], "refiner_s": timing["refiner_s"],
         "no_cache_token_loop_s": timing_nc["token_loop_s"],
         "window_decode_token_loop_s": timing_ns["token_loop_s"],
+        "planner_weights_floor_s": floor_s,
         "batch32_s": batch_wall, "batch32_motions_per_s": 32.0 / batch_wall,
         "weights": "random", "encoders": models.encoders,
     }]
