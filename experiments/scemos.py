@@ -133,7 +133,7 @@ def get_config(arg=None):
         # thousand steps each. The single-model `synthetic` configs keep their longer schedules for
         # machines with more cores.
         for block in (c.tokenizer, c.baselines.a1_tokenizer):
-            _steps(block, 2500, log_every=50, checkpoint_every=500, batch=32)
+            _steps(block, 4000, log_every=50, checkpoint_every=500, batch=32)
             block.model.width = 128
             block.model.codebook_size = 256
             block.model.code_dim = 64
@@ -146,7 +146,7 @@ def get_config(arg=None):
         c.planner.model.bev_cnn_widths = (32, 64, 128, 128)
         c.planner.model.bev_cnn_dim = 128
         c.planner.optimizer.warmup_steps = 200
-        _steps(c.planner, 2000, log_every=50, checkpoint_every=500, batch=32)
+        _steps(c.planner, 2500, log_every=50, checkpoint_every=500, batch=32)
         for block in (c.refiner, c.evaluator):
             _steps(block, 1000, log_every=50, checkpoint_every=500, batch=32)
             block.optimizer.warmup_steps = 100
