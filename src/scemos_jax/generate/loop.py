@@ -6,7 +6,8 @@ Per instruction k and per chunk of at most `bev_every` tokens:
      into the planner's key/value cache (2B rows with guidance: conditional and both-dropped).
   2. Context: feed the motion's last `context_tokens` tokens (the same count for the whole batch:
      the smallest history in it), or BOS when there are none, so the plan goes on where it was.
-  3. Tokens, one jitted `step` each:
+  3. Tokens, three jitted functions each (sample, then decode on a second thread while the planner
+     is fed):
        a. height map (B, g, g) sampled by Embree at the current root (the last frame of the
           previous token; token 0: the start) -- one call for all B roots;
        b. sample token t from the guided logits (greedy / temperature / top-k; END allowed after
@@ -28,6 +29,7 @@ samples (teacher forcing). Shapes under jit are fixed per (batch, models), so no
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import time
 from typing import Any, Callable
@@ -73,6 +75,19 @@ def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: fl
         z = z + (-vl * s + vf * c) / fps
         yaw = yaw + vy / fps
     return np.stack([x, z, yaw], axis=1), frames[:, -1, :3].astype(np.float64)
+
+
+_DECODER_THREAD: list = []
+
+
+def _decoder_thread() -> concurrent.futures.ThreadPoolExecutor:
+    """One worker thread for every loop's decoder steps. Once a token is sampled, decoding it and
+    feeding it to the planner are independent; on a CPU each is a chain of matrix-vector products
+    bound by memory bandwidth, and XLA runs one program's ops one after another, so running the
+    decoder on this thread meanwhile overlaps the two (the results are the same)."""
+    if not _DECODER_THREAD:
+        _DECODER_THREAD.append(concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="scemos-decoder"))
+    return _DECODER_THREAD[0]
 
 
 def static_key(sampling: Sampling) -> tuple:
@@ -125,22 +140,26 @@ class RecursiveLoop:
         self._nulls: dict = {}  # the unconditional prefix cache per (text length, BEV feature) shape
         window, end_id = self.window, self.ids["end"]
 
-        def step(pl_params, vq_vars, pstate, logits, dec, new_map, active, allow_end, forced, use_forced, key,
-                 step_index, temperature, scale):
+        def sample(logits, active, allow_end, forced, use_forced, key, step_index, temperature):
             key = jax.random.fold_in(key, step_index)
             token = sample_tokens(mask_end(logits, end_id, allow_end), key, temperature, top_k, greedy)
             token = jnp.where(use_forced, forced, token)
-            emit = active & (token != end_id)
-            frames, dec = decoder_steps.decode_next(vq, vq_vars, dec, jnp.minimum(token, end_id - 1), new_map,
-                                                    emit, window, uses_maps, self.no_stream)
-            logits, pstate = feed(pl_params, pstate, token, scale)
-            return token, frames, emit, dec, logits, pstate
+            return token, active & (token != end_id)
+
+        def decode(vq_vars, dec, token, new_map, emit):
+            return decoder_steps.decode_next(vq, vq_vars, dec, jnp.minimum(token, end_id - 1), new_map, emit,
+                                             window, uses_maps, self.no_stream)
 
         self._start = jax.jit(start)
         self._feed = jax.jit(feed, donate_argnums=(1,))
-        self._step = jax.jit(step, donate_argnums=(2, 4))
+        self._sample = jax.jit(sample)
+        self._decode = jax.jit(decode, donate_argnums=(1,))
         self._dec0 = decoder_steps.initial_state(vq, self.vqvae_vars, self.batch, self.window, int(models.grid),
                                                  uses_maps)
+
+    def _decode_ready(self, dec, token, new_map, emit):
+        """The decoder's step, finished on the calling (pool) thread so that it overlaps the planner's."""
+        return jax.block_until_ready(self._decode(self.vqvae_vars, dec, token, new_map, emit))
 
     def _prefix(self, text: np.ndarray, text_mask: np.ndarray, feats: jax.Array) -> dict:
         """The planner state after [text | BEV]: conditional rows, then the shared unconditional ones."""
@@ -232,9 +251,11 @@ class RecursiveLoop:
                     else:
                         forced, use_forced = np.zeros(b, np.int32), no_force
                     allow_end = np.full(b, bool(stop_at_end)) & (instr_used >= 1)
-                    token, frames, emit, dec, logits, pstate = self._step(
-                        self.gen_params, self.vqvae_vars, pstate, logits, dec, new_map, active, allow_end, forced,
-                        use_forced, key, np.int32(step_index), temperature, scale)
+                    token, emit = self._sample(logits, active, allow_end, forced, use_forced, key,
+                                               np.int32(step_index), temperature)
+                    decoded = _decoder_thread().submit(self._decode_ready, dec, token, new_map, emit)
+                    logits, pstate = self._feed(self.gen_params, pstate, token, scale)
+                    frames, dec = decoded.result()
                     token, frames, emit = jax.device_get((token, frames, emit))
                     frames = frames.astype(np.float64)
                     step_index += 1
