@@ -4,7 +4,9 @@ Cache modes of `SelfAttention`:
   None       plain attention over x with the given mask (training, the full forward)
   "prefill"  same, and store this call's keys/values at positions 0..S−1 of a cache of `cache_size`
   "step"     x is (B, 1, C): write its key/value at `write_pos`, attend over the whole cache
-Masks are boolean (B, 1, S_q, S_k), True where a query may attend to a key.
+Masks are boolean (B, 1, S_q, S_k), True where a query may attend to a key. The cache is stored
+head-major, (B, H, cache_size, d): the layout the attention products read, so a step does not
+transpose the whole cache (which XLA otherwise does per layer and per token).
 """
 
 from __future__ import annotations
@@ -14,13 +16,16 @@ import jax
 import jax.numpy as jnp
 
 
-def dot_product_attention(q: jax.Array, k: jax.Array, v: jax.Array, mask: jax.Array) -> jax.Array:
-    """q (B,Sq,H,d), k/v (B,Sk,H,d), mask (B,1|H,Sq,Sk) bool -> (B,Sq,H,d); computed in float32."""
+def dot_product_attention(q: jax.Array, k: jax.Array, v: jax.Array, mask: jax.Array,
+                          head_major_kv: bool = False) -> jax.Array:
+    """q (B,Sq,H,d), k/v (B,Sk,H,d) -- or (B,H,Sk,d) with head_major_kv --, mask (B,1|H,Sq,Sk) bool
+    -> (B,Sq,H,d); computed in float32."""
+    kv = "bhkd" if head_major_kv else "bkhd"
     scale = 1.0 / jnp.sqrt(jnp.asarray(q.shape[-1], jnp.float32))
-    logits = jnp.einsum("bqhd,bkhd->bhqk", q.astype(jnp.float32), k.astype(jnp.float32)) * scale
+    logits = jnp.einsum(f"bqhd,{kv}->bhqk", q.astype(jnp.float32), k.astype(jnp.float32)) * scale
     logits = jnp.where(mask, logits, jnp.finfo(jnp.float32).min)
     weights = jax.nn.softmax(logits, axis=-1)
-    return jnp.einsum("bhqk,bkhd->bqhd", weights, v.astype(jnp.float32)).astype(q.dtype)
+    return jnp.einsum(f"bhqk,{kv}->bqhd", weights, v.astype(jnp.float32)).astype(q.dtype)
 
 
 class SelfAttention(nn.Module):
@@ -36,19 +41,17 @@ class SelfAttention(nn.Module):
         head_dim = c // self.num_heads
         proj = lambda name: nn.DenseGeneral((self.num_heads, head_dim), name=name)(x)
         q, k, v = proj("query"), proj("key"), proj("value")
-        if cache_mode == "prefill":
-            shape = (b, cache_size, self.num_heads, head_dim)
+        head_major = False
+        if cache_mode in ("prefill", "step"):
+            shape = (b, self.num_heads, cache_size, head_dim)
             ck = self.variable("cache", "cached_key", jnp.zeros, shape, k.dtype)
             cv = self.variable("cache", "cached_value", jnp.zeros, shape, v.dtype)
-            ck.value = jax.lax.dynamic_update_slice(ck.value, k, (0, 0, 0, 0))
-            cv.value = jax.lax.dynamic_update_slice(cv.value, v, (0, 0, 0, 0))
-        elif cache_mode == "step":
-            ck = self.variable("cache", "cached_key", jnp.zeros, (b, cache_size, self.num_heads, head_dim), k.dtype)
-            cv = self.variable("cache", "cached_value", jnp.zeros, (b, cache_size, self.num_heads, head_dim), v.dtype)
-            ck.value = jax.lax.dynamic_update_slice(ck.value, k, (0, write_pos, 0, 0))
-            cv.value = jax.lax.dynamic_update_slice(cv.value, v, (0, write_pos, 0, 0))
-            k, v = ck.value, cv.value
-        out = dot_product_attention(q, k, v, mask)
+            at = (0, 0, 0 if cache_mode == "prefill" else write_pos, 0)
+            ck.value = jax.lax.dynamic_update_slice(ck.value, k.transpose(0, 2, 1, 3), at)
+            cv.value = jax.lax.dynamic_update_slice(cv.value, v.transpose(0, 2, 1, 3), at)
+            if cache_mode == "step":
+                k, v, head_major = ck.value, cv.value, True
+        out = dot_product_attention(q, k, v, mask, head_major_kv=head_major)
         out = nn.DenseGeneral(c, axis=(-2, -1), name="out")(out)
         return nn.Dropout(self.dropout, deterministic=not train)(out)
 
