@@ -72,6 +72,18 @@ def test_time_shifted_copy_gives_known_mpjve_and_mpjpe():
     assert metrics.mpjve_mm(moved, still) == pytest.approx(0.0)
 
 
+def test_mpjpe_splits_into_pose_error_and_root_drift():
+    rng = np.random.default_rng(0)
+    target = rng.normal(size=(40, 22, 3))
+    shifted = target + np.array([0.03, 0.5, 0.04])   # the whole body moved: 5 cm horizontally, 0.5 m up
+    assert metrics.mpjpe_local_mm(shifted, target) == pytest.approx(0.0, abs=1e-9)
+    assert metrics.root_drift_mm(shifted, target) == pytest.approx(50.0)
+    bent = target.copy()
+    bent[:, 15] += np.array([0.0, 0.0, 0.022])      # the head alone moved 22 mm; the pelvis stayed
+    assert metrics.root_drift_mm(bent, target) == pytest.approx(0.0)
+    assert metrics.mpjpe_local_mm(bent, target) == pytest.approx(22.0 / 22)
+
+
 def test_foot_skate_counts_only_feet_on_the_ground():
     t, fps = 30, 30.0
     joints = np.zeros((t, 22, 3))

@@ -17,7 +17,8 @@ from scemos_jax.evaluate import metrics
 
 
 def reconstruction_row(tokenizer_config, tokenizer_dir: str, scene_sdf, split: str = "test") -> dict:
-    """{mpjpe_mm, mpjve_mm, penetration_mean_cm, penetration_max_cm, sequences, frames} of one tokenizer.
+    """{mpjpe_mm, mpjve_mm, penetration_mean_cm, penetration_max_cm, mpjpe_local_mm, root_drift_mm,
+    windows, frames} of one tokenizer.
 
     scene_sdf(scene_id) -> a signed distance function of that scene (cached by the caller).
     """
@@ -47,11 +48,12 @@ def reconstruction_row(tokenizer_config, tokenizer_dir: str, scene_sdf, split: s
             sdfs.append(scene_sdf(s["scene_id"]))
     if not preds:
         return {"mpjpe_mm": None, "mpjve_mm": None, "penetration_mean_cm": None, "penetration_max_cm": None,
-                "windows": 0, "frames": 0}
+                "mpjpe_local_mm": None, "root_drift_mm": None, "windows": 0, "frames": 0}
     p_all, t_all = np.concatenate(preds), np.concatenate(trues)
     # MPJVE per window (no velocity across window joins), weighted by its frame pairs.
     pairs = np.array([len(p) - 1 for p in preds], np.float64)
     mpjve = float(np.sum([metrics.mpjve_mm(p, t) * w for p, t, w in zip(preds, trues, pairs)]) / pairs.sum())
     pen_mean, pen_max = metrics.penetration_cm(preds, sdfs)
     return {"mpjpe_mm": metrics.mpjpe_mm(p_all, t_all), "mpjve_mm": mpjve, "penetration_mean_cm": pen_mean,
-            "penetration_max_cm": pen_max, "windows": len(preds), "frames": int(len(p_all))}
+            "penetration_max_cm": pen_max, "mpjpe_local_mm": metrics.mpjpe_local_mm(p_all, t_all),
+            "root_drift_mm": metrics.root_drift_mm(p_all, t_all), "windows": len(preds), "frames": int(len(p_all))}

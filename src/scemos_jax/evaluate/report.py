@@ -12,7 +12,8 @@ TABLE1 = (("fid", "FID ↓"), ("diversity", "Div →"), ("pfc", "PFC ↓"), ("fo
           ("contact", "Contact ↑"), ("goal_reach", "Goal ↑"), ("penetration_mean_cm", "Pen. mean cm ↓"),
           ("penetration_max_cm", "Pen. max cm ↓"))
 TABLE2 = (("mpjpe_mm", "MPJPE mm ↓"), ("mpjve_mm", "MPJVE mm ↓"), ("penetration_mean_cm", "Pen. mean cm ↓"),
-          ("penetration_max_cm", "Pen. max cm ↓"))
+          ("penetration_max_cm", "Pen. max cm ↓"), ("mpjpe_local_mm", "pelvis-rel. MPJPE mm ↓"),
+          ("root_drift_mm", "root drift mm ↓"))
 
 
 def _fmt(value) -> str:
