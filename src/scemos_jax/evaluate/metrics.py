@@ -125,11 +125,17 @@ def foot_skate(joints: Motions, fps: float, ground: Optional[Sequence[np.ndarray
 
 # --- reconstruction -------------------------------------------------------------------------------
 
-def mpjpe_mm(pred: np.ndarray, target: np.ndarray) -> float:
-    """Mean per-joint position error in millimetres, world frame, no alignment. (..., 22, 3)."""
+def _same_shape(pred, target) -> tuple[np.ndarray, np.ndarray]:
+    """Both as float64 arrays; a ValueError when their shapes differ."""
     pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
     if pred.shape != target.shape:
         raise ValueError(f"shapes differ: {pred.shape} vs {target.shape}")
+    return pred, target
+
+
+def mpjpe_mm(pred: np.ndarray, target: np.ndarray) -> float:
+    """Mean per-joint position error in millimetres, world frame, no alignment. (..., 22, 3)."""
+    pred, target = _same_shape(pred, target)
     return float(np.linalg.norm(pred - target, axis=-1).mean() * 1e3)
 
 
@@ -137,25 +143,19 @@ def mpjpe_local_mm(pred: np.ndarray, target: np.ndarray) -> float:
     """MPJPE of the pose alone: joints relative to the pelvis (joint 0) of their own frame, no
     rotation alignment, millimetres. (..., 22, 3). With `root_drift_mm` it splits `mpjpe_mm` into
     what the body does and where the root went."""
-    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
-    if pred.shape != target.shape:
-        raise ValueError(f"shapes differ: {pred.shape} vs {target.shape}")
+    pred, target = _same_shape(pred, target)
     return mpjpe_mm(pred - pred[..., :1, :], target - target[..., :1, :])
 
 
 def root_drift_mm(pred: np.ndarray, target: np.ndarray) -> float:
     """Mean horizontal (x, z) distance between the two pelvis trajectories, millimetres. (..., 22, 3)."""
-    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
-    if pred.shape != target.shape:
-        raise ValueError(f"shapes differ: {pred.shape} vs {target.shape}")
+    pred, target = _same_shape(pred, target)
     return float(np.linalg.norm((pred[..., 0, :] - target[..., 0, :])[..., [0, 2]], axis=-1).mean() * 1e3)
 
 
 def mpjve_mm(pred: np.ndarray, target: np.ndarray) -> float:
     """Mean per-joint velocity error in millimetres per frame: ‖Δpred − Δtarget‖ over (..., T, 22, 3)."""
-    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
-    if pred.shape != target.shape:
-        raise ValueError(f"shapes differ: {pred.shape} vs {target.shape}")
+    pred, target = _same_shape(pred, target)
     dp = np.diff(pred, axis=-3)
     dt = np.diff(target, axis=-3)
     return float(np.linalg.norm(dp - dt, axis=-1).mean() * 1e3)

@@ -24,8 +24,6 @@ from scemos_jax.pipeline import layout
 
 TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reach",
                   "penetration_mean_cm", "penetration_max_cm")
-TABLE2_METRICS = ("mpjpe_mm", "mpjve_mm", "penetration_mean_cm", "penetration_max_cm", "mpjpe_local_mm",
-                  "root_drift_mm")
 
 
 class SceneCache:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import functools
 import time
 from typing import Any, Callable
 
@@ -77,17 +78,13 @@ def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: fl
     return np.stack([x, z, yaw], axis=1), frames[:, -1, :3].astype(np.float64)
 
 
-_DECODER_THREAD: list = []
-
-
+@functools.lru_cache(maxsize=1)
 def _decoder_thread() -> concurrent.futures.ThreadPoolExecutor:
     """One worker thread for every loop's decoder steps. Once a token is sampled, decoding it and
     feeding it to the planner are independent; on a CPU each is a chain of matrix-vector products
     bound by memory bandwidth, and XLA runs one program's ops one after another, so running the
     decoder on this thread meanwhile overlaps the two (the results are the same)."""
-    if not _DECODER_THREAD:
-        _DECODER_THREAD.append(concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="scemos-decoder"))
-    return _DECODER_THREAD[0]
+    return concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="scemos-decoder")
 
 
 def static_key(sampling: Sampling) -> tuple:
