@@ -273,9 +273,13 @@ def matrix_between(u, v):
     zero = xp.zeros_like(wx)
     skew = xp.stack([xp.stack([zero, -wz, wy], -1), xp.stack([wz, zero, -wx], -1),
                      xp.stack([-wy, wx, zero], -1)], -2)
-    opposite = (1.0 + c) < 1e-6
+    # 1 + c as |u + v|²/2: no cancellation when u and v are nearly opposite (1 + u·v loses digits
+    # there, and w wᵀ/(1 + c) amplifies the loss into a non-orthogonal R).
+    u_plus_v = u + v
+    one_plus_c = 0.5 * xp.sum(u_plus_v * u_plus_v, axis=-1)[..., None, None]
+    opposite = one_plus_c < 1e-6
     eye = xp.eye(3, dtype=u.dtype)
-    near = c * eye + skew + w[..., :, None] * w[..., None, :] / xp.where(opposite, 1.0, 1.0 + c)
+    near = c * eye + skew + w[..., :, None] * w[..., None, :] / xp.where(opposite, 1.0, one_plus_c)
     p = any_perpendicular(u)
     flip = 2.0 * p[..., :, None] * p[..., None, :] - eye
     return xp.where(opposite, flip, near)
