@@ -241,10 +241,22 @@ def test_whole_window_decoding_gives_the_streamed_motion(models, room, motions):
     np.testing.assert_allclose(m.features, motions[0].features, rtol=1e-4, atol=1e-4)
 
 
-def test_evaluation_runs_the_shuffled_row_through_bev_scenes(models, room):
+def test_evaluation_runs_the_shuffled_row_through_bev_scenes(models, room, monkeypatch):
     from ml_collections import ConfigDict
 
     from scemos_jax.evaluate import runner
+    from scemos_jax.generate import sensing
+
+    # Which mesh each BEV is rendered from, recorded at the renderer: this decides the row, whatever
+    # tokens a random model samples from those pixels (which differ between Mitsuba variants).
+    rendered_from = []
+    render = sensing.BevRenderers.render
+
+    def spy(self, scene_index, *args, **kwargs):
+        rendered_from.append(self.scenes[scene_index])
+        return render(self, scene_index, *args, **kwargs)
+
+    monkeypatch.setattr(sensing.BevRenderers, "render", spy)
 
     other = floor(size=5.0, boxes=[(STARTS[0, 0], STARTS[0, 1], 0.8, 0.3), (1.5, 1.5, 1.0, 1.5), (1.0, 4.0, 0.5, 1.2)])
     scenes = {"a": room, "b": other}
@@ -254,11 +266,14 @@ def test_evaluation_runs_the_shuffled_row_through_bev_scenes(models, room):
     gen_cfg = ConfigDict({"batch": 1, "cfg_scale": 2.0, "temperature": 1.0, "top_k": 0, "greedy": False, "bev_every": 0})
     assert runner._accepts_bev_scenes()
     [shuffled] = runner.generate_cases(models, ds, [case], gen_cfg, progress=False, bev_scenes=["b"])
+    assert rendered_from and all(s is other for s in rendered_from)
+    rendered_from.clear()
     [direct] = generate(models, [room], [TEXTS], STARTS[:1], YAWS[:1], frames=FRAMES, seed=0, cfg_scale=2.0,
                         bev_scenes=[other])
     np.testing.assert_allclose(shuffled, direct.joints[:FRAMES], atol=1e-6)
-    [plain] = runner.generate_cases(models, ds, [case], gen_cfg, progress=False)
-    assert not np.allclose(plain, shuffled, atol=1e-3)
+    rendered_from.clear()
+    runner.generate_cases(models, ds, [case], gen_cfg, progress=False)
+    assert rendered_from and all(s is room for s in rendered_from)
 
 
 def test_evaluation_keeps_the_unrefined_samples_for_the_without_refiner_row(models, room):

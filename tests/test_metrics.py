@@ -52,6 +52,24 @@ def test_fid_of_a_set_with_itself_is_zero_and_shift_is_squared_distance():
     assert metrics.fid(x, x + shift) == pytest.approx(4.0, rel=1e-6)
 
 
+def test_frechet_distance_of_diagonal_gaussians_is_the_closed_form():
+    # Commuting covariances: Tr((Σ₁Σ₂)^½) = Σ √(a·b), so the distance is Σ (√a − √b)² + ‖Δμ‖².
+    a, b = np.array([1.0, 4.0, 9.0, 0.25]), np.array([4.0, 1.0, 9.0, 1.0])
+    mu1, mu2 = np.zeros(4), np.array([1.0, 0.0, 2.0, 0.0])
+    expected = ((np.sqrt(a) - np.sqrt(b)) ** 2).sum() + 5.0
+    assert metrics.frechet_distance(mu1, np.diag(a), mu2, np.diag(b)) == pytest.approx(expected, rel=1e-12)
+
+
+def test_frechet_distance_matches_the_matrix_square_root_for_non_commuting_covariances():
+    import scipy.linalg
+
+    rng = np.random.default_rng(1)
+    x, y = rng.normal(size=(6, 6)), rng.normal(size=(6, 6))
+    s1, s2 = x @ x.T + 0.1 * np.eye(6), y @ y.T + 0.1 * np.eye(6)
+    reference = np.trace(s1) + np.trace(s2) - 2.0 * np.real(np.trace(scipy.linalg.sqrtm(s1 @ s2)))
+    assert metrics.frechet_distance(np.zeros(6), s1, np.zeros(6), s2) == pytest.approx(reference, rel=1e-9)
+
+
 def test_diversity_of_two_points():
     x = np.array([[0.0, 0.0], [3.0, 4.0]])
     assert metrics.diversity(x, num_pairs=50) == pytest.approx(5.0)
