@@ -2,7 +2,9 @@
 
 A config file is a Python module with `get_config(arg=None) -> ml_collections.ConfigDict`. Overrides
 are parsed to the type of the field they replace, so `--config.optimizer.lr=1e-4` stays a float and
-`--config.model.causal=false` becomes a bool; an unknown key is an error that names it.
+`--config.model.causal=false` becomes a bool; an unknown key is an error that names it. Values that
+cannot run (a batch size of 0, total_steps <= 0, a negative keep_checkpoints) are refused by
+`validate_config` when the config is loaded, before any command does work.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import ast
 import importlib.util
 import json
+import math
 import os
 import pathlib
 import sys
@@ -104,6 +107,33 @@ def _parse_value(text: str, current: Any, key: str) -> Any:
     if isinstance(current, (tuple, list)):
         try:
             value = ast.literal_eval(text)
+# Value rules by leaf name, at any depth (a pipeline config nests model configs: `planner.batch_size`).
+_POSITIVE_INTS = ("total_steps", "batch_size", "batch", "window", "window_stride", "tokens_per_window",
+                  "frames_per_token", "sequence_tokens", "log_every", "checkpoint_every", "bev_stride",
+                  "bev_capture_stride", "bev_spp", "bev_size", "grid", "text_len", "max_cases", "max_frames",
+                  "min_frames")
+_NON_NEGATIVE_INTS = ("keep_checkpoints", "num_workers", "prefetch", "warmup_steps", "bev_every")
+_POSITIVE_NUMBERS = ("fps", "lr", "radius", "ceiling_cut")
+
+
+def validate_config(config: ml_collections.ConfigDict, prefix: str = "config") -> None:
+    """Raise ScemosError naming the first field whose value cannot run (a batch size of 0, a negative
+    keep_checkpoints, total_steps <= 0, ...), before any work or any write to a workdir."""
+    for key, value in config.items():
+        where = f"{prefix}.{key}"
+        if isinstance(value, ml_collections.ConfigDict):
+            validate_config(value, where)
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue  # "" or None: the code's default applies
+        if key in _POSITIVE_INTS and not (float(value).is_integer() and value >= 1):
+            raise ScemosError(f"{where} = {value!r}: must be a positive integer")
+        if key in _NON_NEGATIVE_INTS and not (float(value).is_integer() and value >= 0):
+            raise ScemosError(f"{where} = {value!r}: must be an integer >= 0")
+        if key in _POSITIVE_NUMBERS and not (math.isfinite(value) and value > 0):
+            raise ScemosError(f"{where} = {value!r}: must be a positive number")
+
+
         except (ValueError, SyntaxError):
             raise ScemosError(f"--config.{key}: expected a tuple/list literal, got {text!r}") from None
         if not isinstance(value, (tuple, list)):
@@ -121,7 +151,10 @@ def _parse_value(text: str, current: Any, key: str) -> Any:
 
 
 def apply_overrides(config: ml_collections.ConfigDict, overrides: Iterable[str]) -> None:
-    """Apply `--config.a.b=value` (or `a.b=value`) strings in place; unknown keys raise ScemosError."""
+    """Apply `--config.a.b=value` (or `a.b=value`) strings in place; unknown keys raise ScemosError.
+
+    Every loaded config passes here (with or without overrides), so this is where `validate_config`
+    checks the values."""
     for raw in overrides:
         item = raw[len("--config."):] if raw.startswith("--config.") else raw
         key, sep, text = item.partition("=")
@@ -161,13 +194,16 @@ def config_from_workdir(workdir: os.PathLike) -> ml_collections.ConfigDict:
     if not path.is_file():
         raise ScemosError(f"{workdir} has no {CONFIG_FILENAME}: not a training workdir")
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ScemosError(f"{path}: not valid JSON ({exc})") from exc
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise ScemosError(f"{path}: not valid JSON ({type(exc).__name__}: {exc})") from None
+    if not isinstance(data, dict):
+        raise ScemosError(f"{path}: must be a JSON object")
     return ml_collections.ConfigDict(data)
 
 
 def config_differences(a: ml_collections.ConfigDict, b: ml_collections.ConfigDict) -> list[str]:
+    validate_config(config)
     """Dotted keys whose values differ between two configs (JSON-normalised, so tuples equal lists)."""
     da, db = json.loads(config_to_json(a)), json.loads(config_to_json(b))
     out: list[str] = []

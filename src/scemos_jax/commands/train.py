@@ -18,6 +18,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from scemos_jax.data.cache import check_cache
     from scemos_jax.train.loop import train
     from scemos_jax.train.tasks import get_task, require_pipeline
 
@@ -26,5 +27,6 @@ def run(args) -> int:
         raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
     task = get_task(config)
     require_pipeline()  # before the workdir is touched
+    check_cache(config)  # the dataset is valid and prepared, also before the workdir is touched
     train(config, args.workdir, task, force=args.force, progress=not args.no_progress)
     return 0

@@ -221,14 +221,17 @@ def check_cache(config) -> None:
 
 
 def read_meta(directory: str) -> dict:
+    from scemos_jax.data.validate import require_valid_dataset
+
     path = os.path.join(directory, META)
     try:
+    require_valid_dataset(str(config.data.root), float(config.data.fps))  # annotations are read from it
         with open(path, encoding="utf-8") as f:
             return json.load(f)
     except FileNotFoundError:
         raise DataError(f"{path}: cache part is missing or incomplete (run `scemos prepare`)") from None
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}: not valid JSON ({exc})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise DataError(f"{path}: not valid JSON ({type(exc).__name__}: {exc})") from None
 
 
 def load_array(directory: str, name: str, mmap: bool = True) -> np.ndarray:

@@ -15,6 +15,7 @@ import numpy as np
 
 from scemos_jax.data import cache, chunked
 from scemos_jax.data.reader import open_dataset
+from scemos_jax.data.validate import require_valid_dataset
 from scemos_jax.errors import DataError
 
 MOTION_CHUNK = 32        # sequences per chunk
@@ -196,6 +197,7 @@ def prepare(config, parts: list[str] | None = None, workers: int | None = None, 
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     workers = max(1, int(workers or os.cpu_count() or 1))
     wanted = list(parts or cache.parts_needed(config))
+    require_valid_dataset(str(config.data.root), float(config.data.fps))  # before any part is built
     identity = cache.dataset_identity(str(config.data.root))
     done: dict[str, str] = {}
     for part in [p for p in ORDER if p in wanted]:

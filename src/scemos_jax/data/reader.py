@@ -30,8 +30,8 @@ def read_json(path: str) -> Any:
             return json.load(f)
     except FileNotFoundError:
         raise DataError(f"{path}: file is missing") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: not valid JSON ({exc})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:  # RecursionError: nested too deep
+        raise DataError(f"{path}: not valid JSON ({type(exc).__name__}: {exc})") from None
 
 
 def check_format(meta: Any, path: str) -> None:

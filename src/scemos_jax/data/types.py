@@ -17,6 +17,9 @@ SPLITS = ("train", "val", "test")
 FORMAT_NAME = "scemos-dataset"
 FORMAT_VERSION = 1
 
+# The shortest sequence, in capture frames: motion features describe a frame and the step to the next.
+MIN_SEQUENCE_FRAMES = 2
+
 
 @dataclasses.dataclass(frozen=True)
 class Annotation:

@@ -3,11 +3,14 @@
 `validate_dataset(path)` never raises for a broken dataset: it collects a `Problem` per defect
 (structure, format marker and version, array shapes and dtypes, truncated arrays, finite values,
 annotation frame ranges, split coverage, scene references, mesh arrays) and keeps going.
+`require_valid_dataset(path)` is the same check as an up-front gate for the commands that read a
+dataset (prepare, train, pipeline): it raises one DataError naming the first problem.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -18,7 +21,8 @@ from typing import Any, Optional
 import numpy as np
 from tqdm import tqdm
 
-from scemos_jax.data.types import ACTIONS, FORMAT_NAME, FORMAT_VERSION, SPLITS
+from scemos_jax.data.types import ACTIONS, FORMAT_NAME, FORMAT_VERSION, MIN_SEQUENCE_FRAMES, SPLITS
+from scemos_jax.errors import DataError
 from scemos_jax.skeleton import NUM_JOINTS
 
 # Scan joints for NaN/inf in blocks of this many frames (bounded memory on huge datasets).
@@ -61,8 +65,8 @@ class _Checker:
         try:
             with open(path, encoding="utf-8") as f:
                 return json.load(f)
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            self.p(rel, f"not valid JSON ({exc})")
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+            self.p(rel, f"not valid JSON ({type(exc).__name__}: {exc})")
             return None
 
     # -- arrays ---------------------------------------------------------------------------------
@@ -314,8 +318,8 @@ class _Checker:
             if not _is_number(fps) or fps <= 0:
                 self.p(rel, f"{at}: fps must be a positive number, got {fps!r}")
             off, n = r.get("offset"), r.get("length")
-            if not (_is_int(off) and _is_int(n) and off >= 0 and n >= 1):
-                self.p(rel, f"{at}: offset/length must be integers >= 0 / >= 1, got {off!r}/{n!r}")
+            if not (_is_int(off) and _is_int(n) and off >= 0 and n >= MIN_SEQUENCE_FRAMES):
+                self.p(rel, f"{at}: offset/length must be integers >= 0 / >= {MIN_SEQUENCE_FRAMES}, got {off!r}/{n!r}")
                 continue
             if rows is not None and off + n > rows:
                 self.p(rel, f"{at}: frames {off}..{off + n - 1} lie beyond motions/joints.npy's {rows} rows")
@@ -376,6 +380,49 @@ def validate_dataset(path: str, progress: bool = False) -> list[Problem]:
     objects = checker.scenes(split_of)
     checker.sequences(meta, split_of, objects)
     return checker.problems
+
+
+def _stamp(root: str) -> tuple:
+    """(path, size, mtime) of every file that defines the dataset (its cache folder excluded)."""
+    out = []
+    for top in ("dataset.json", "motions", "scenes"):
+        path = os.path.join(root, top)
+        if os.path.isfile(path):
+            out.append((top, os.path.getsize(path), os.stat(path).st_mtime_ns))
+        for folder, dirs, files in os.walk(path):
+            dirs.sort()
+            for name in sorted(files):
+                st = os.stat(os.path.join(folder, name))
+                out.append((os.path.relpath(os.path.join(folder, name), root), st.st_size, st.st_mtime_ns))
+    return tuple(out)
+
+
+@functools.lru_cache(maxsize=8)
+def _problems_of(root: str, model_fps: Optional[float], stamp: tuple) -> tuple[Problem, ...]:
+    problems = validate_dataset(root)
+    if problems or model_fps is None:
+        return tuple(problems)
+    from scemos_jax.data.reader import open_dataset
+    from scemos_jax.data.windows import model_frame_count
+
+    rel = os.path.join(root, "motions", "sequences.json")
+    return tuple(Problem(rel, f"sequence {s.id!r}: {s.length} frames at {s.fps:g} fps give fewer than "
+                              f"{MIN_SEQUENCE_FRAMES} frames at the model rate of {model_fps:g} fps")
+                 for s in open_dataset(root).sequences()
+                 if model_frame_count(s.length, s.fps, model_fps) < MIN_SEQUENCE_FRAMES)
+
+
+def require_valid_dataset(path: str, model_fps: Optional[float] = None) -> None:
+    """Raise DataError naming the first problem `validate_dataset` finds (and, with `model_fps`, any
+    sequence too short to give motion features at that rate). Memoised per the files' sizes and
+    modification times, so the stages of one pipeline run check a dataset once."""
+    root = os.path.abspath(os.fspath(path))
+    if not os.path.isdir(root):
+        raise DataError(f"{root}: no such dataset folder")
+    problems = _problems_of(root, None if model_fps is None else float(model_fps), _stamp(root))
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise DataError(f"{problems[0]}{more}; `scemos check-data {root}` lists every problem")
 
 
 def summarize_dataset(ds) -> dict:

@@ -21,7 +21,7 @@ from typing import Any, Optional
 import numpy as np
 
 from scemos_jax.data.types import (
-    ACTIONS, FORMAT_NAME, FORMAT_VERSION, SPLITS, Annotation, SceneMesh, SceneObject,
+    ACTIONS, FORMAT_NAME, FORMAT_VERSION, MIN_SEQUENCE_FRAMES, SPLITS, Annotation, SceneMesh, SceneObject,
 )
 from scemos_jax.errors import DataError, ScemosError
 from scemos_jax.skeleton import NUM_JOINTS
@@ -304,8 +304,9 @@ class DatasetWriter:
         if scene_id not in self._scenes:
             raise DataError(f"{where}: unknown scene {scene_id!r} (add the scene first)")
         joints = np.asarray(joints)
-        if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3) or joints.shape[0] < 1:
-            raise DataError(f"{where}: joints must have shape (T, {NUM_JOINTS}, 3) with T >= 1, got {joints.shape}")
+        if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3) or joints.shape[0] < MIN_SEQUENCE_FRAMES:
+            raise DataError(f"{where}: joints must have shape (T, {NUM_JOINTS}, 3) with T >= {MIN_SEQUENCE_FRAMES}, "
+                            f"got {joints.shape}")
         if not np.issubdtype(joints.dtype, np.floating) and not np.issubdtype(joints.dtype, np.integer):
             raise DataError(f"{where}: joints must be numbers, got dtype {joints.dtype}")
         bad = ~np.isfinite(joints).all(axis=(1, 2))

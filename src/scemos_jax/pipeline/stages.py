@@ -25,6 +25,7 @@ from typing import Callable
 import ml_collections
 
 from scemos_jax import configs
+from scemos_jax.data.validate import require_valid_dataset
 from scemos_jax.errors import ScemosError
 from scemos_jax.pipeline import blocks, layout, markers
 
@@ -187,8 +188,9 @@ def run_pipeline(config: ml_collections.ConfigDict, workdir, *, only: list[str] 
     error naming what to run first.
     """
     w = pathlib.Path(workdir).resolve()
-    w.mkdir(parents=True, exist_ok=True)
     stages = build_stages(config, w)
+    require_valid_dataset(str(config.data.root), float(config.data.fps))  # before any stage or write
+    w.mkdir(parents=True, exist_ok=True)
     names = [s.name for s in stages]
     unknown = [n for n in only or [] if n not in names]
     if unknown:

@@ -22,7 +22,9 @@ import numpy as np
 from tqdm import tqdm
 
 from scemos_jax.data.importers.action_text import infer_action
-from scemos_jax.data.types import ACTIONS, SPLITS, Annotation, SceneMesh
+from scemos_jax.data.importers.joint_plausibility import implausible
+from scemos_jax.data.types import ACTIONS, MIN_SEQUENCE_FRAMES, SPLITS, Annotation, SceneMesh
+from scemos_jax.data.windows import model_frame_count
 from scemos_jax.data.writer import DatasetWriter, ID_PATTERN
 from scemos_jax.errors import DataError
 from scemos_jax.motion.resample import resample
@@ -31,7 +33,8 @@ from scemos_jax.skeleton import NUM_JOINTS
 
 # HumanML3D's frame rate: the rate assumed when meta.json gives none.
 DEFAULT_FPS = 20.0
-PELVIS, HEAD = 0, 15
+# Capture rates above this are a typo (or a time base in ms): resampling to them only fills memory.
+MAX_FPS = 1000.0
 
 
 def _find_mesh(folder: str, stem: str) -> Optional[str]:
@@ -49,8 +52,8 @@ def _read_meta(src: str, problems: list) -> dict:
     try:
         with open(path, encoding="utf-8") as f:
             meta = json.load(f)
-    except (OSError, ValueError) as exc:
-        problems.append(f"{path}: not valid JSON ({exc})")
+    except (OSError, ValueError, RecursionError) as exc:  # ValueError covers bad UTF-8; RecursionError, nesting
+        problems.append(f"{path}: not valid JSON ({type(exc).__name__}: {exc})")
         return {}
     if not isinstance(meta, dict):
         problems.append(f"{path}: expected a JSON object")
@@ -67,28 +70,33 @@ def _read_annotations(path: str, problems: list) -> dict:
     out: dict = {}
     if not os.path.isfile(path):
         return out
-    with open(path, encoding="utf-8") as f:
-        for line_no, line in enumerate(f, 1):
-            line = line.rstrip("\r\n")
-            if not line.strip() or line.startswith("#"):
-                continue
-            fields = line.split("\t")
-            if len(fields) not in (4, 5):
-                problems.append(f"{path}:{line_no}: expected sequence<TAB>start<TAB>end<TAB>text[<TAB>action]")
-                continue
-            try:
-                start, end = int(fields[1]), int(fields[2])
-            except ValueError:
-                problems.append(f"{path}:{line_no}: start and end must be integers")
-                continue
-            action = fields[4].strip() if len(fields) == 5 else None
-            if action is not None and action not in ACTIONS:
-                problems.append(f"{path}:{line_no}: unknown action {action!r}; known: {', '.join(ACTIONS)}")
-                continue
-            if not fields[3].strip():
-                problems.append(f"{path}:{line_no}: empty text")
-                continue
-            out.setdefault(fields[0], []).append((start, end, fields[3].strip(), action, line_no))
+    try:
+        with open(path, encoding="utf-8") as f:
+            lines = f.read().split("\n")
+    except UnicodeDecodeError as exc:
+        problems.append(f"{path}: not UTF-8 text (byte {exc.start}); save it with UTF-8 encoding")
+        return out
+    for line_no, line in enumerate(lines, 1):
+        line = line.rstrip("\r\n")
+        if not line.strip() or line.startswith("#"):
+            continue
+        fields = line.split("\t")
+        if len(fields) not in (4, 5):
+            problems.append(f"{path}:{line_no}: expected sequence<TAB>start<TAB>end<TAB>text[<TAB>action]")
+            continue
+        try:
+            start, end = int(fields[1]), int(fields[2])
+        except ValueError:
+            problems.append(f"{path}:{line_no}: start and end must be integers")
+            continue
+        action = fields[4].strip() if len(fields) == 5 else None
+        if action is not None and action not in ACTIONS:
+            problems.append(f"{path}:{line_no}: unknown action {action!r}; known: {', '.join(ACTIONS)}")
+            continue
+        if not fields[3].strip():
+            problems.append(f"{path}:{line_no}: empty text")
+            continue
+        out.setdefault(fields[0], []).append((start, end, fields[3].strip(), action, line_no))
     return out
 
 
@@ -100,8 +108,8 @@ def import_joints(src: str, out: str, fps: Optional[float] = None, overwrite: bo
     joints_dir = os.path.join(src, "joints")
     if not os.path.isdir(joints_dir):
         raise DataError(f"{joints_dir}: folder is missing (put one (T, 22, 3) .npy per sequence there)")
-    if fps is not None and not (fps > 0 and math.isfinite(fps)):
-        raise DataError(f"--fps must be a positive number, got {fps}")
+    if fps is not None and not 0 < fps <= MAX_FPS:
+        raise DataError(f"--fps must be a number in (0, {MAX_FPS}], got {fps}")
     meta = _read_meta(src, problems)
     default_fps = meta.get("fps", DEFAULT_FPS)
     names = sorted(f[:-4] for f in os.listdir(joints_dir) if f.endswith(".npy"))
@@ -122,19 +130,26 @@ def import_joints(src: str, out: str, fps: Optional[float] = None, overwrite: bo
         except (ValueError, OSError) as exc:
             problems.append(f"{path}: not a plain .npy array ({exc})")
             continue
-        if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3) or len(joints) < 1:
-            problems.append(f"{path}: shape {joints.shape}, expected (T, {NUM_JOINTS}, 3) with T >= 1")
+        if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3) or len(joints) < MIN_SEQUENCE_FRAMES:
+            problems.append(f"{path}: shape {joints.shape}, expected (T, {NUM_JOINTS}, 3) with T >= {MIN_SEQUENCE_FRAMES}")
             continue
         bad = ~np.isfinite(np.asarray(joints, np.float64)).all(axis=(1, 2))
         if bad.any():
             problems.append(f"{path}: NaN or inf in {int(bad.sum())} frames (first: {int(np.argmax(bad))})")
             continue
-        if np.mean(joints[:, HEAD, 1] - joints[:, PELVIS, 1]) <= 0:
-            problems.append(f"{path}: the head is not above the pelvis on average: are the joints y up, in SMPL order?")
+        why = implausible(joints)
+        if why:
+            problems.append(f"{path}: {why}")
+            continue
         entry = meta.get("sequences", {}).get(name, {})
         seq_fps = entry.get("fps", default_fps) if isinstance(entry, dict) else default_fps
-        if not (isinstance(seq_fps, (int, float)) and not isinstance(seq_fps, bool) and seq_fps > 0):
-            problems.append(f"{os.path.join(src, 'meta.json')}: fps of {name!r} must be a positive number, got {seq_fps!r}")
+        if not (isinstance(seq_fps, (int, float)) and not isinstance(seq_fps, bool) and 0 < seq_fps <= MAX_FPS):
+            problems.append(f"{os.path.join(src, 'meta.json')}: fps of {name!r} must be a number in (0, {MAX_FPS}], "
+                            f"got {seq_fps!r}")
+            continue
+        if fps is not None and model_frame_count(len(joints), seq_fps, fps) < MIN_SEQUENCE_FRAMES:
+            problems.append(f"{path}: {len(joints)} frames at {seq_fps:g} fps give fewer than {MIN_SEQUENCE_FRAMES} "
+                            f"frames at --fps {fps:g}")
             continue
         scene_name = entry.get("scene") if isinstance(entry, dict) else None
         if scene_name is not None:
