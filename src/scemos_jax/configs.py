@@ -80,33 +80,6 @@ def load_config(spec: str, overrides: Iterable[str] = ()) -> ml_collections.Conf
     return config
 
 
-def _parse_value(text: str, current: Any, key: str) -> Any:
-    if isinstance(current, bool):
-        low = text.strip().lower()
-        if low in _TRUE:
-            return True
-        if low in _FALSE:
-            return False
-        raise ScemosError(f"--config.{key}: expected a bool (true/false), got {text!r}")
-    if isinstance(current, int):
-        try:
-            return int(text)
-        except ValueError:
-            try:
-                as_float = float(text)
-            except ValueError:
-                as_float = None
-            if as_float is not None and as_float.is_integer():
-                return int(as_float)  # "1e5" for a step count
-            raise ScemosError(f"--config.{key}: expected an int, got {text!r}") from None
-    if isinstance(current, float):
-        try:
-            return float(text)
-        except ValueError:
-            raise ScemosError(f"--config.{key}: expected a float, got {text!r}") from None
-    if isinstance(current, (tuple, list)):
-        try:
-            value = ast.literal_eval(text)
 # Value rules by leaf name, at any depth (a pipeline config nests model configs: `planner.batch_size`).
 _POSITIVE_INTS = ("total_steps", "batch_size", "batch", "window", "window_stride", "tokens_per_window",
                   "frames_per_token", "sequence_tokens", "log_every", "checkpoint_every", "bev_stride",
@@ -134,6 +107,33 @@ def validate_config(config: ml_collections.ConfigDict, prefix: str = "config") -
             raise ScemosError(f"{where} = {value!r}: must be a positive number")
 
 
+def _parse_value(text: str, current: Any, key: str) -> Any:
+    if isinstance(current, bool):
+        low = text.strip().lower()
+        if low in _TRUE:
+            return True
+        if low in _FALSE:
+            return False
+        raise ScemosError(f"--config.{key}: expected a bool (true/false), got {text!r}")
+    if isinstance(current, int):
+        try:
+            return int(text)
+        except ValueError:
+            try:
+                as_float = float(text)
+            except ValueError:
+                as_float = None
+            if as_float is not None and as_float.is_integer():
+                return int(as_float)  # "1e5" for a step count
+            raise ScemosError(f"--config.{key}: expected an int, got {text!r}") from None
+    if isinstance(current, float):
+        try:
+            return float(text)
+        except ValueError:
+            raise ScemosError(f"--config.{key}: expected a float, got {text!r}") from None
+    if isinstance(current, (tuple, list)):
+        try:
+            value = ast.literal_eval(text)
         except (ValueError, SyntaxError):
             raise ScemosError(f"--config.{key}: expected a tuple/list literal, got {text!r}") from None
         if not isinstance(value, (tuple, list)):
@@ -174,6 +174,7 @@ def apply_overrides(config: ml_collections.ConfigDict, overrides: Iterable[str])
         value = _parse_value(text, node[leaf], key)
         with node.unlocked():
             node[leaf] = value
+    validate_config(config)
 
 
 def config_to_json(config: ml_collections.ConfigDict) -> str:
@@ -203,7 +204,6 @@ def config_from_workdir(workdir: os.PathLike) -> ml_collections.ConfigDict:
 
 
 def config_differences(a: ml_collections.ConfigDict, b: ml_collections.ConfigDict) -> list[str]:
-    validate_config(config)
     """Dotted keys whose values differ between two configs (JSON-normalised, so tuples equal lists)."""
     da, db = json.loads(config_to_json(a)), json.loads(config_to_json(b))
     out: list[str] = []

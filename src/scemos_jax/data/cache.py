@@ -208,8 +208,11 @@ def prepare_command(config) -> str:
 
 def check_cache(config) -> None:
     """Raise ScemosError naming the missing parts and the `scemos prepare` command that fills them."""
+    from scemos_jax.data.validate import require_valid_dataset
+
     if not str(config.data.get("root", "")):
         raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
+    require_valid_dataset(str(config.data.root), float(config.data.fps))  # annotations are read from it
     identity = dataset_identity(str(config.data.root))
     missing = [p for p in parts_needed(config) if not is_complete(part_dir(config, p, identity))]
     if missing:
@@ -221,11 +224,8 @@ def check_cache(config) -> None:
 
 
 def read_meta(directory: str) -> dict:
-    from scemos_jax.data.validate import require_valid_dataset
-
     path = os.path.join(directory, META)
     try:
-    require_valid_dataset(str(config.data.root), float(config.data.fps))  # annotations are read from it
         with open(path, encoding="utf-8") as f:
             return json.load(f)
     except FileNotFoundError:

@@ -196,8 +196,8 @@ def prepare(config, parts: list[str] | None = None, workers: int | None = None, 
     """
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     workers = max(1, int(workers or os.cpu_count() or 1))
-    wanted = list(parts or cache.parts_needed(config))
     require_valid_dataset(str(config.data.root), float(config.data.fps))  # before any part is built
+    wanted = list(parts or cache.parts_needed(config))
     identity = cache.dataset_identity(str(config.data.root))
     done: dict[str, str] = {}
     for part in [p for p in ORDER if p in wanted]:
