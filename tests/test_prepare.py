@@ -56,7 +56,7 @@ def test_missing_cache_names_the_prepare_command(dataset):
         cache.check_cache(config)
     message = str(err.value)
     assert "lacks motion" in message
-    assert message.endswith(f"run: scemos prepare --config experiments/vqvae.py:tiny "
+    assert message.endswith(f"run: scemos prepare --config vqvae:tiny "
                             f"--config.data.root={dataset} --config.data.fps=20")
 
 

@@ -80,7 +80,7 @@ def test_planner_stream_uses_tokens_text_and_bev(tokenized):
     root, _, workdir, _ = tokenized
     config = tiny_config("planner", root, f"--config.tokenizer_workdir={workdir}")
     config.data.bev_capture_stride = 150  # few renders: the test checks wiring, not images
-    with pytest.raises(ScemosError, match="scemos prepare --config experiments/planner.py:tiny"):
+    with pytest.raises(ScemosError, match="scemos prepare --config planner:tiny"):
         pipeline.make_train_iterator(config, "planner", 4, 0, 1)
     prepare(config, workers=1, progress=False, log=lambda _: None)
     records, loader = pipeline.make_source(config, "planner", "train")

@@ -1,4 +1,4 @@
-"""Experiment configs: load `experiments/FILE.py[:variant]`, apply `--config.a.b=value` overrides, save.
+"""Experiment configs: load `experiments/FILE.py[:variant]` (or a shipped one by name, `vqvae:tiny`), apply `--config.a.b=value` overrides, save.
 
 A config file is a Python module with `get_config(arg=None) -> ml_collections.ConfigDict`. Overrides
 are parsed to the type of the field they replace, so `--config.optimizer.lr=1e-4` stays a float and
@@ -30,17 +30,43 @@ _TRUE = {"true", "1", "yes", "on"}
 _FALSE = {"false", "0", "no", "off"}
 
 
-def _split_spec(spec: str) -> tuple[pathlib.Path, str | None]:
-    # A Windows drive letter never occurs here; the last ':' after '.py' separates the variant.
+def _split_spec(spec: str) -> tuple[str, str | None]:
+    # A Windows drive letter never occurs here; the last ':' after '.py' or after a bare name
+    # ("vqvae:tiny") separates the variant.
     path, sep, variant = spec.rpartition(":")
-    if not sep or not path.endswith(".py"):
+    if not sep or not (path.endswith(".py") or _is_bare_name(path)):
         path, variant = spec, None
-    return pathlib.Path(path), (variant or None)
+    return path, (variant or None)
+
+
+def _is_bare_name(name: str) -> bool:
+    return bool(name) and "/" not in name and "\\" not in name and "." not in name
+
+
+def shipped_configs_dir() -> pathlib.Path:
+    """The folder of the experiment configs installed with the package (the top-level experiments/)."""
+    from scemos_jax import experiments
+
+    return pathlib.Path(experiments.__file__).parent
+
+
+def config_path(name: str) -> pathlib.Path:
+    """The config file `name` means: an existing file as given; else a shipped config named
+    `vqvae`, `vqvae.py` or `experiments/vqvae.py` (so the README's commands work from any folder)."""
+    path = pathlib.Path(name)
+    if path.is_file():
+        return path
+    stem = name[:-3] if name.endswith(".py") else name
+    if _is_bare_name(stem) or (path.suffix == ".py" and path.parent.name == "experiments"):
+        shipped = shipped_configs_dir() / f"{pathlib.Path(stem).name}.py"
+        if shipped.is_file():
+            return shipped
+    names = sorted(p.stem for p in shipped_configs_dir().glob("*.py") if p.stem not in ("__init__", "common"))
+    raise ScemosError(f"config file not found: {name} (shipped configs: {', '.join(names)}; "
+                      "name one as e.g. vqvae:tiny)")
 
 
 def _import_config_module(path: pathlib.Path):
-    if not path.is_file():
-        raise ScemosError(f"config file not found: {path}")
     folder = str(path.resolve().parent)
     # Config files import their siblings (`common.py`); drop stale copies from other folders.
     saved_path, saved_common = list(sys.path), sys.modules.pop("common", None)
@@ -65,7 +91,8 @@ def _import_config_module(path: pathlib.Path):
 
 def load_config(spec: str, overrides: Iterable[str] = ()) -> ml_collections.ConfigDict:
     """Build the config named by `spec` ("experiments/vqvae.py:tiny") and apply `overrides`."""
-    path, variant = _split_spec(spec)
+    name, variant = _split_spec(spec)
+    path = config_path(name)
     module = _import_config_module(path)
     try:
         config = module.get_config(variant)

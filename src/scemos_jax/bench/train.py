@@ -145,7 +145,7 @@ def measure(config, repeats: int) -> dict:
 def run(args) -> list[dict]:
     from scemos_jax.configs import load_config
 
-    spec = args.config or "experiments/vqvae.py"
+    spec = args.config or "vqvae"
     config = load_config(spec, getattr(args, "config_overrides", []))
     record = measure(config, getattr(args, "repeats", 3))
     record["config"] = spec

@@ -28,7 +28,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--scenes", type=int, default=12, help="procedural scenes to make")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--samples", type=int, default=2, help="generated motions (one per test scene)")
-    parser.add_argument("--config", default="experiments/scemos.py:demo", help="pipeline config")
+    parser.add_argument("--config", default="scemos:demo", help="pipeline config: a file (experiments/scemos.py:demo) or a shipped name (scemos:demo)")
 
 
 def _step(title: str, argv: list[str]) -> None:
@@ -57,10 +57,16 @@ def _showcase_instructions(dataset, count: int) -> list[tuple[str, str]]:
 
 
 def run(args) -> int:
+    from scemos_jax import folder_safety
+    from scemos_jax.commands.evaluate import is_report
     from scemos_jax.data import open_dataset
 
     out = os.path.abspath(args.out)
     data, work, samples = (os.path.join(out, name) for name in ("data", "work", "samples"))
+    reports = [os.path.join(out, name) for name in ("report.json", "report.md")]
+    # The report is copied into OUT at the end: refuse now, not after the run, a folder whose
+    # report.* scemos did not write (data/, work/ and samples/ are checked by their own commands).
+    folder_safety.refuse_overwrite(reports, ours=is_report(reports[0]), what="a demo folder", where=out)
     os.makedirs(out, exist_ok=True)
     if not os.path.exists(os.path.join(data, "dataset.json")):
         _step("synthesise", ["synth", "--out", data, "--scenes", str(args.scenes), "--seed", str(args.seed)])

@@ -7,7 +7,7 @@ HELP = "run every stage (prepare, tokenizer, tokenize, planner, refiner, evaluat
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--config", required=True, help="experiments/scemos.py[:variant], e.g. experiments/scemos.py:tiny")
+    parser.add_argument("--config", required=True, help="a pipeline config file or a shipped name, e.g. experiments/scemos.py:tiny or scemos:tiny")
     parser.add_argument("--workdir", required=True, help="the pipeline workdir (W/tokenizer, W/planner, ...)")
     parser.add_argument("--only", default=None, help="comma-separated stages to run (default: every stage not done)")
     parser.add_argument("--plan", action="store_true", help="print which stages would run or skip, and stop")

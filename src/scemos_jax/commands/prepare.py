@@ -7,7 +7,7 @@ HELP = "fill the feature cache beside the dataset (motion features, statistics, 
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--config", required=True, help="experiments/FILE.py[:variant]")
+    parser.add_argument("--config", required=True, help="a config file experiments/FILE.py[:variant], or a shipped one by name: FILE[:variant]")
     parser.add_argument("--parts", default=None,
                         help="comma-separated parts (motion,heightmap,text,bev,bevfeat); default: what the "
                              "config's task reads")

@@ -4,8 +4,6 @@ initialisers filled with seeded noise, so no initialiser has to be compiled."""
 
 from __future__ import annotations
 
-import pathlib
-
 import jax
 import numpy as np
 
@@ -13,8 +11,6 @@ from scemos_jax.configs import load_config
 from scemos_jax.generate.load import Models
 from scemos_jax.motion.layout import FEATURE_DIM
 from scemos_jax.motion.normalize import NormStats
-
-EXPERIMENTS = pathlib.Path(__file__).resolve().parents[3] / "experiments"
 
 
 def random_variables(abstract, seed: int):
@@ -44,8 +40,8 @@ def _variables(config, seed: int):
     return random_variables(jax.eval_shape(task.init_variables, jax.random.PRNGKey(seed), batch), seed)
 
 
-def random_models(variant: str = "paper", text_encoder=None, seed: int = 0, experiments=EXPERIMENTS) -> Models:
-    """Models of `variant` of experiments/{vqvae,planner,refiner}.py with random weights.
+def random_models(variant: str = "paper", text_encoder=None, seed: int = 0) -> Models:
+    """Models of `variant` of the shipped configs vqvae, planner and refiner, with random weights.
 
     text_encoder: anything with `.encode(texts, max_length)`; its width must be the planner config's
     encoders.text_dim (MiniLM's 384 by default). Statistics are identity (mean 0, std 1).
@@ -54,9 +50,9 @@ def random_models(variant: str = "paper", text_encoder=None, seed: int = 0, expe
     from scemos_jax.train import task_planner, task_vqvae
     from scemos_jax.train.tasks import model_block
 
-    vq_cfg = load_config(f"{experiments / 'vqvae.py'}:{variant}")
-    pl_cfg = load_config(f"{experiments / 'planner.py'}:{variant}")
-    rf_cfg = load_config(f"{experiments / 'refiner.py'}:{variant}")
+    vq_cfg = load_config(f"vqvae:{variant}")
+    pl_cfg = load_config(f"planner:{variant}")
+    rf_cfg = load_config(f"refiner:{variant}")
     if text_encoder is None:
         from scemos_jax.encoders.text import load_text_encoder
 

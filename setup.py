@@ -1,0 +1,14 @@
+"""Package layout only (metadata lives in pyproject.toml).
+
+The experiment configs stay in the top-level `experiments/` folder, where users read and copy
+them, and ship inside the package as `scemos_jax.experiments`, so that `--config vqvae:tiny`
+works from any folder after a plain `pip install`. pyproject.toml alone cannot map one extra
+package onto a folder outside `src/` next to the discovered ones.
+"""
+
+from setuptools import find_packages, setup
+
+setup(
+    packages=find_packages("src") + ["scemos_jax.experiments"],
+    package_dir={"": "src", "scemos_jax.experiments": "experiments"},
+)
