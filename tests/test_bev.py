@@ -12,7 +12,7 @@ from scemos_jax.scene import mitsuba_variant
 from scemos_jax.scene.bev import BevRenderer, camera_pose, clip_below, marker_triangles, render_bev
 from scemos_jax.scene.face_colors import LABEL_COLORS, MARKER_RGB, keep_off_marker, scene_face_colors
 
-SIZE, SPP = 96, 2
+SIZE, SPP = 96, 4
 RED, BLUE = (0.9, 0.1, 0.1), (0.1, 0.2, 0.9)
 
 
@@ -58,6 +58,33 @@ def test_render_shape_determinism_and_marker(renderer):
     np.testing.assert_array_equal(a, b)
     assert is_marker(a).sum() >= 10
     assert hue_mask(a, RED).sum() > 10 and hue_mask(a, BLUE).sum() > 10
+
+
+def test_render_draws_no_random_numbers(renderer):
+    # Samples sit at fixed positions in each pixel, so the seed decides nothing (and no variant's
+    # random stream can change the pixels).
+    np.testing.assert_array_equal(renderer.render((0.5, 0.3), 0.7, seed=0), renderer.render((0.5, 0.3), 0.7, seed=7))
+
+
+def test_spp_must_be_a_square_grid():
+    with pytest.raises(ScemosError, match="perfect square"):
+        BevRenderer(room(), size=SIZE, spp=2, variant="scalar_rgb")
+
+
+def test_scalar_and_llvm_variants_render_the_same_bev(renderer):
+    """One BEV across machines: a machine without libLLVM >= 17 renders with scalar_rgb, one with it
+    with llvm_ad_rgb; the planner must see the same image on both."""
+    mitsuba_variant.prefer_newest_llvm()
+    if "llvm_ad_rgb" not in mitsuba_variant.installed_variants() or not mitsuba_variant.variant_works("llvm_ad_rgb"):
+        pytest.skip("llvm_ad_rgb does not render here (needs libLLVM >= 17, e.g. apt-get install libllvm19)")
+    llvm = BevRenderer(room(), size=SIZE, spp=SPP, variant="llvm_ad_rgb")
+    for start, yaw in (((0.5, 0.3), 0.7), ((-2.0, 1.5), -2.5)):
+        a = renderer.render(start, yaw).astype(int)
+        b = llvm.render(start, yaw).astype(int)
+        diff = np.abs(a - b).max(axis=-1)
+        # Only where a sample grazes an edge may the two ray tracers' float32 round-off disagree.
+        assert (diff > 2).mean() <= 0.005, f"{(diff > 2).mean():.2%} of pixels differ by more than 2 levels"
+        assert diff.mean() < 0.5
 
 
 def test_marker_follows_start_and_heading(renderer):
@@ -163,7 +190,7 @@ def test_bev_command_on_a_written_dataset(tmp_path):
                        [Annotation(0, 4, "stand still", "idle")])
     out = tmp_path / "bev.png"
     rc = main(["bev", str(data), "scene_000", "--start", "0.5,0.2", "--yaw", "30", "--out", str(out),
-               "--size", "64", "--spp", "2", "--variant", "scalar_rgb"])
+               "--size", "64", "--spp", "4", "--variant", "scalar_rgb"])
     assert rc == 0 and out.exists()
     img = iio.imread(out)
     assert img.shape == (64, 64, 3) and is_marker(img).sum() > 0 and hue_mask(img, RED).sum() > 0

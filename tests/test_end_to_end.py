@@ -54,6 +54,9 @@ def test_report_has_the_tables(pipeline_run):
     for row in ("ground truth", "SceMoS", "SceMoS without refiner"):
         assert set(METRICS) <= set(report["table1"][row])
     assert report["encoders"]["text"]["pretrained"] is True
+    from scemos_jax.scene.mitsuba_variant import select_variant
+
+    assert report["mitsuba_variant"] == select_variant(None)
     assert {"mpjpe_mm", "mpjve_mm"} <= set(next(iter(report["table2"].values())))
     assert "| SceMoS |" in (work / "report.md").read_text()
 

@@ -52,6 +52,9 @@ def test_environment_events_plots_and_config_are_written(toy_run):
     assert env["jax_version"] == jax.__version__ and env["backend"] == "cpu"
     assert env["device_count"] == jax.device_count() and env["process_count"] == 1
     assert env["mesh_shape"] == {"data": jax.device_count()}
+    from scemos_jax.scene.mitsuba_variant import select_variant
+
+    assert env["mitsuba_variant"] == select_variant(None)  # honours SCEMOS_MITSUBA_VARIANT
     assert list((workdir / "events").glob("events.out.tfevents.*"))
     png = workdir / "plots" / "loss.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -136,9 +136,12 @@ def part_inputs(config, part: str, identity: str | None = None) -> dict:
         name, digest = _text_weights(spec)
         return {**base, "encoder": spec["kind"], "name": name, "weights": digest, "text_len": text_len(config)}
     if part == "bev":
+        from scemos_jax.scene.bev import SAMPLER
+
         return {**base, "size": int(config.data.bev_size), "ceiling_cut": float(config.scene.ceiling_cut),
                 "capture_stride": bev_capture_stride(config), "variant": mitsuba_variant(),
-                "spp": int(_get(config.data, "bev_spp", DEFAULT_BEV_SPP)), "seed": BEV_SEED}
+                "spp": int(_get(config.data, "bev_spp", DEFAULT_BEV_SPP)), "seed": BEV_SEED,
+                "sampler": SAMPLER}
     if part == "bevfeat":
         name, digest = _bev_weights(config)
         return {**base, "bev": part_key(config, "bev", identity), "encoder": "dinov2", "name": name, "weights": digest}

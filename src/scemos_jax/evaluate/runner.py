@@ -21,6 +21,7 @@ from scemos_jax.evaluate.cases import contact_spec, goal_spec
 from scemos_jax.evaluate.manifest import manifest_for
 from scemos_jax.evaluate.report import write_report
 from scemos_jax.pipeline import layout
+from scemos_jax.scene.mitsuba_variant import select_variant
 
 TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reach",
                   "penetration_mean_cm", "penetration_max_cm")
@@ -182,6 +183,7 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
                              "pretrained": str(config.encoders.bev) != "cnn"}},
         "seeds": {"config": int(config.seed), "evaluate": int(ev.seed), "cases": [c["seed"] for c in cases]},
         "commit": git_commit(),
+        "mitsuba_variant": select_variant(None),  # what rendered the BEVs (the same pixels on every variant)
         "manifest": {"version": manifest["version"], "hash": manifest["hash"], "num_cases": len(cases)},
         "fps": fps, "table1": rows, "table2": table2, "notes": notes,
     }

@@ -10,7 +10,10 @@ Light, noise-free by construction: a directional sun (a delta light, exact with 
 sample, hard shadows) plus an ambient term: every surface emits AMBIENT × its albedo, with
 emitter sampling weight 0 so only camera rays see it (a constant environment light would look
 alike but needs many samples to stop speckling). The background is black; samples per pixel only
-anti-alias edges. The marker (a disc at the root and an arrow along the heading, just above the
+anti-alias edges, and they sit at the centres of a √spp × √spp grid in each pixel (a stratified
+sampler without jitter), so a render draws no random numbers: every Mitsuba variant (scalar_rgb,
+llvm_ad_rgb, cuda_ad_rgb), whose random streams differ, gives the same pixels for the same scene,
+camera and spp. The marker (a disc at the root and an arrow along the heading, just above the
 floor) is black and emits pure magenta, MARKER_RGB, so every pixel it covers reads (255, 0, 255).
 """
 
@@ -33,6 +36,7 @@ MARKER_LIFT = 0.015            # metres above the surface under the start
 AMBIENT = 0.45
 SUN_IRRADIANCE = 1.9
 SUN_DIRECTION = (0.35, -1.0, 0.25)
+SAMPLER = "stratified-centres"  # recorded with cached BEVs: renders made otherwise are not reused
 
 
 def clip_below(vertices: np.ndarray, faces: np.ndarray, cut: float) -> tuple[np.ndarray, np.ndarray]:
@@ -98,6 +102,8 @@ class BevRenderer:
                  variant: str | None = None):
         if int(size) < 8:
             raise ScemosError(f"BEV size must be at least 8 pixels, got {size}")
+        if int(spp) < 1 or round(np.sqrt(int(spp))) ** 2 != int(spp):
+            raise ScemosError(f"BEV spp must be a perfect square (1, 4, 9, 16, ...: a grid of samples per pixel), got {spp}")
         import mitsuba as mi
 
         self.variant = select_variant(variant)
@@ -139,7 +145,8 @@ class BevRenderer:
         return mesh
 
     def render(self, start_xz: Any, start_yaw: float, seed: int = 0) -> np.ndarray:
-        """RGB image (size, size, 3) uint8 for a start at world (x, z) metres with heading start_yaw radians."""
+        """RGB image (size, size, 3) uint8 for a start at world (x, z) metres with heading start_yaw radians.
+        `seed` is passed to Mitsuba but decides nothing (the sample positions are fixed)."""
         mi = self._mi
         mi.set_variant(self.variant)
         start = np.asarray(start_xz, np.float64).reshape(-1)
@@ -160,7 +167,7 @@ class BevRenderer:
                 "to_world": mi.ScalarTransform4f().look_at(origin=eye.tolist(), target=target.tolist(), up=[0, 1, 0]),
                 "film": {"type": "hdrfilm", "width": self.size, "height": self.size, "rfilter": {"type": "box"},
                          "pixel_format": "rgb"},
-                "sampler": {"type": "independent", "sample_count": self.spp},
+                "sampler": {"type": "stratified", "sample_count": self.spp, "jitter": False},
             },
             "sun": self._sun, "marker": marker, **self._shapes,
         })

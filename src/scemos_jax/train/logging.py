@@ -61,7 +61,19 @@ def environment_info(mesh) -> dict[str, Any]:
         "devices": [str(d) for d in jax.devices()],
         "python": platform.python_version(),
         "platform": platform.platform(),
+        "mitsuba_variant": _mitsuba_variant(),
     }
+
+
+def _mitsuba_variant() -> str:
+    """The variant BEVs render with on this machine (probed once, cached); renders agree across variants."""
+    from scemos_jax.errors import ScemosError
+    from scemos_jax.scene.mitsuba_variant import select_variant
+
+    try:
+        return select_variant(None)
+    except ScemosError as exc:
+        return f"none ({exc})"
 
 
 class MetricsLogger:
