@@ -1,4 +1,4 @@
-"""Issue 6: a TRUMANS-layout folder imports, validates, and trains a tiny tokenizer for a few steps."""
+"""A TRUMANS-layout folder imports, validates, and trains a tiny tokenizer for a few steps."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ pytestmark = pytest.mark.slow
 def test_imported_trumans_trains_a_tiny_tokenizer(tmp_path):
     src, data, work = tmp_path / "TRUMANS", tmp_path / "data", tmp_path / "W"
     write_trumans_release(str(src), scale=4)  # long enough for 80-frame windows at 10 fps
-    assert main(["import-trumans", str(src), "--out", str(data), "--fps", "30"]) == 0
+    assert main(["import-trumans", str(src), "--out", str(data), "--fps", "30",
+                 "--frame-index", "frame_id"]) == 0
     assert main(["check-data", str(data)]) == 0
     overrides = [f"--config.data.root={data}", "--config.total_steps=3", "--config.checkpoint_every=3"]
     assert main(["prepare", "--config", "experiments/vqvae.py:tiny", *overrides]) == 0

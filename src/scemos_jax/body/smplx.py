@@ -253,21 +253,27 @@ smplx_forward_jit = jax.jit(smplx_forward, static_argnames=("batch_size",))
 
 
 def rest_joints(model: SmplxModel, betas: Optional[jax.Array] = None, num_joints: int = 22) -> jax.Array:
-    """Rest-pose joints (num_joints, 3) of one body shape (betas (num_betas,), zeros by default)."""
+    """Rest-pose joints (..., num_joints, 3) of body shapes betas (..., num_betas) ((num_joints, 3) by default).
+
+    Rest joints are linear in betas, so the regressor is applied to the template and the shape
+    directions once and no vertex is shaped per body (cheap for per-frame betas).
+    """
     betas = jnp.zeros(model.num_betas, jnp.float32) if betas is None else jnp.asarray(betas, jnp.float32)
-    coefficients = jnp.concatenate([betas, jnp.zeros(model.num_expression, jnp.float32)])
-    shaped = model.v_template + jnp.einsum("l,vcl->vc", coefficients, model.shapedirs)
-    return model.j_regressor[:num_joints] @ shaped
+    regressor = model.j_regressor[:num_joints]
+    template = regressor @ model.v_template
+    directions = jnp.einsum("jv,vcl->jcl", regressor, model.shapedirs[:, :, :model.num_betas])
+    return template + jnp.einsum("...l,jcl->...jc", betas, directions)
 
 
 def pose_body_joints(model: SmplxModel, rest: jax.Array, global_orient: jax.Array, body_pose: jax.Array,
                      transl: jax.Array) -> jax.Array:
     """World body joints (B, 22, 3) without skinning any vertex: equal to `smplx_forward(...)[1][:, :22]`.
 
-    Body joints depend only on the shape's rest joints (from `rest_joints`) and the 22 body
-    rotations, so this skips the blend shapes and the vertices (importers pose millions of frames).
+    Body joints depend only on the shape's rest joints (from `rest_joints`: (22, 3) shared or
+    (B, 22, 3) per frame) and the 22 body rotations, so this skips the blend shapes and the
+    vertices (importers pose millions of frames).
     """
-    num = rest.shape[0]
+    num = rest.shape[-2]
     full = jnp.concatenate([global_orient, body_pose], axis=-1) + model.pose_mean[: 3 * num]
     rotations = _rodrigues(full.reshape(-1, num, 3))
     joints, _ = _rigid_transforms(rotations, jnp.broadcast_to(rest, (full.shape[0], num, 3)), model.parents[:num])

@@ -1,7 +1,9 @@
 """`Actions/<segment>.txt`: tab-separated `start<TAB>end<TAB>text` lines in segment-local frames.
 
 Both ends are inclusive (the release's own tools take frames start…end), so a line covers the
-half-open range [start, end + 1). Empty lines are skipped. Each problem names the file and line.
+half-open range [start, end + 1). Empty lines are skipped. A line that runs past its segment is
+clipped to it (or dropped when it starts past the end) and counted; a line that cannot be read is a
+problem naming the file and line.
 """
 
 from __future__ import annotations
@@ -11,9 +13,14 @@ import os
 from scemos_jax.data.importers.trumans_layout import Piece
 
 
-def read_actions(path: str, num_local_frames: int) -> tuple[list[tuple[int, int, str]], list[str]]:
-    """([(start, stop, text)] half-open segment-local ranges, [problems]) of one actions file."""
+def read_actions(path: str, num_local_frames: int) -> tuple[list[tuple[int, int, str]], list[str], dict]:
+    """([(start, stop, text)] half-open segment-local ranges, [problems], decisions) of one actions file.
+
+    decisions counts `actions_clipped` (end past the segment's frames) and `actions_dropped`
+    (start past them) lines.
+    """
     spans, problems = [], []
+    decisions = {"actions_clipped": 0, "actions_dropped": 0}
     with open(path, encoding="utf-8", errors="replace") as f:
         for line_no, line in enumerate(f, 1):
             line = line.rstrip("\r\n")
@@ -33,12 +40,12 @@ def read_actions(path: str, num_local_frames: int) -> tuple[list[tuple[int, int,
                 problems.append(f"{path}:{line_no}: empty text")
             elif not 0 <= start <= end:
                 problems.append(f"{path}:{line_no}: frames {start}..{end} are not an increasing range")
-            elif end >= num_local_frames:
-                problems.append(f"{path}:{line_no}: frames {start}..{end} run past the segment's "
-                                f"{num_local_frames} frames ({num_local_frames} frames at the given --fps)")
+            elif start >= num_local_frames:
+                decisions["actions_dropped"] += 1
             else:
-                spans.append((start, end + 1, text))
-    return spans, problems
+                decisions["actions_clipped"] += end >= num_local_frames
+                spans.append((start, min(end + 1, num_local_frames), text))
+    return spans, problems, {k: v for k, v in decisions.items() if v}
 
 
 def spans_on_piece(spans: list[tuple[int, int, str]], piece: Piece) -> list[tuple[int, int, str]]:

@@ -1,9 +1,11 @@
 """Scenes of a TRUMANS import: the room mesh with labelled parts plus the movable objects in place.
 
 Static-scene assumption (docs/trumans.md): a sequence's scene is its room (`Scene_mesh/<room>.obj`)
-plus every object of `Object_all/Object_pose/<segment>.npy` placed at its pose in the sequence's
-**first** frame. Sequences of one room whose first-frame poses agree (within `pose_tolerance`)
-share a scene; otherwise each pose configuration is its own scene `<room>-p<k>`.
+plus every object of `Object_all/Object_pose/<segment>.npy` (for an augmented clip: of
+`object_flag`/`object_mat`) placed at its pose in the sequence's **first** frame. Sequences of one
+room whose first-frame poses agree (within `pose_tolerance`) share a scene; otherwise each pose
+configuration is its own scene `<room>-p<k>`. Placements are column-vector matrices
+(world = M @ [v, 1]); `object_mat` rows are converted from the release's row-vector convention.
 """
 
 from __future__ import annotations
@@ -93,15 +95,14 @@ def pose_matrices(entry, where: str) -> np.ndarray:
         raise DataError(f"{where}: missing key {exc}") from None
     except (TypeError, ValueError) as exc:
         raise DataError(f"{where}: not numeric ({exc})") from None
-    if not np.all(np.isfinite(out)):
-        raise DataError(f"{where}: poses contain NaN or inf")
     return out
 
 
-def read_object_poses(path: str, num_local_frames: int) -> dict:
+def read_object_poses(path: str) -> dict:
     """{object name: (T, 4, 4)} from an Object_pose file, read with the restricted unpickler.
 
-    Every problem of the file is collected and raised together. T must cover the segment's frames.
+    Every problem of the file is collected and raised together. Tracks may be shorter than the
+    segment or hold NaN: `placement_at` decides per frame.
     """
     data = load_pickled_npy(path)
     if not isinstance(data, dict):
@@ -113,13 +114,52 @@ def read_object_poses(path: str, num_local_frames: int) -> dict:
         except DataError as exc:
             problems.append(str(exc))
             continue
-        if len(m) < num_local_frames:
-            problems.append(f"object {name!r}: {len(m)} pose frames, the segment has {num_local_frames}")
-            continue
         out[str(name)] = m
     if problems:
         raise DataError(f"{path}: " + "; ".join(problems))
     return out
+
+
+def placement_at(tracks: dict, frame: int) -> tuple[dict, dict]:
+    """({name: (4, 4)} poses at segment-local `frame`, {decision: count}).
+
+    An object whose track ends before `frame` (`object_pose_short`) or whose pose there is not
+    finite (`object_pose_nan`) is left out of this placement.
+    """
+    placed, decisions = {}, {}
+    for name, m in tracks.items():
+        why = "object_pose_short" if frame >= len(m) else None if np.all(np.isfinite(m[frame])) else "object_pose_nan"
+        if why:
+            decisions[why] = decisions.get(why, 0) + 1
+        else:
+            placed[name] = m[frame]
+    return placed, decisions
+
+
+def row_to_column(m: np.ndarray) -> np.ndarray:
+    """A row-vector object_mat (world = v @ M[:3, :3] + M[:3, 3], as the release's own loader applies
+    it) as the column-vector matrix C with world = C @ [v, 1]."""
+    out = np.eye(4)
+    out[:3, :3] = np.asarray(m, np.float64)[:3, :3].T
+    out[:3, 3] = np.asarray(m, np.float64)[:3, 3]
+    return out
+
+
+def object_mat_placement(flag_row: np.ndarray, mat_row: np.ndarray, names: list) -> tuple[dict, dict]:
+    """({name: (4, 4)} column-vector poses, {decision: count}) of one timeline row of the object arrays.
+
+    flag_row (K,): for each object of object_list, -1 when absent, else its slot in mat_row (M, 4, 4).
+    """
+    placed, decisions = {}, {}
+    for k, slot in enumerate(np.asarray(flag_row).reshape(-1)):
+        if slot < 0:
+            continue
+        m = mat_row[slot] if slot < len(mat_row) else None
+        if m is None or not np.all(np.isfinite(m)):
+            decisions["object_mat_invalid"] = decisions.get("object_mat_invalid", 0) + 1
+            continue
+        placed[str(names[k])] = row_to_column(m)
+    return placed, decisions
 
 
 def same_poses(a: dict, b: dict, tol_m: float, tol_deg: float) -> bool:
