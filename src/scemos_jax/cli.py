@@ -8,12 +8,19 @@ never edits this file. The command line only parses and delegates.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
 import pkgutil
 import sys
 
 from scemos_jax import commands as _commands_pkg
 from scemos_jax.errors import ScemosError
+
+# OS errors that come from the user's machine (permissions, a read-only or full disk), not from a
+# bug: reported in one line naming the file, like a ScemosError.
+_ENVIRONMENT_ERRNOS = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.ENOTDIR,
+                       errno.EISDIR}
 
 
 def _command_modules():
@@ -49,9 +56,21 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     args.config_overrides = overrides
     try:
-        return int(args._run(args) or 0)
+        code = int(args._run(args) or 0)
+        sys.stdout.flush()  # a reader that went away (`scemos check-data D | head`) shows here, not at exit
+        return code
+    except BrokenPipeError:
+        # Say nothing more, and keep Python from reporting the closed pipe when it flushes at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, as a tool killed by the closed pipe
     except ScemosError as exc:
         print(f"scemos {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if exc.errno not in _ENVIRONMENT_ERRNOS:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"scemos {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"scemos {args.command}: interrupted", file=sys.stderr)

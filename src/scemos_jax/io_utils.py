@@ -108,3 +108,31 @@ def load_npz(path: str) -> dict[str, np.ndarray]:
     """Every array of an .npz (no pickles), read under the same lock as `load_npy`."""
     with _NPY_HEADER_LOCK, np.load(path, allow_pickle=False) as z:
         return {name: z[name] for name in z.files}
+
+
+def check_writable(folder: os.PathLike | str, subfolders: tuple[str, ...] = ()) -> None:
+    """Raise ScemosError (one line, naming the path) unless `folder` and its `subfolders` can take
+    new files, before a command does work that it would lose on the first write. Nothing is
+    created: a missing folder is judged by the nearest folder above it that exists."""
+    from scemos_jax.errors import ScemosError
+
+    def probe(path: str) -> None:
+        existing = path
+        while not os.path.exists(existing):
+            existing = os.path.dirname(existing)
+        if not os.path.isdir(existing):
+            raise ScemosError(f"{path}: cannot be a folder: {existing} is a file")
+        name = os.path.join(existing, f".scemos-write-test-{os.getpid()}-{secrets.token_hex(4)}")
+        try:
+            os.close(os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, _FILE_MODE))
+            os.unlink(name)
+        except OSError as exc:
+            raise ScemosError(f"{existing}: not writable ({exc.strerror or exc}); "
+                              "fix its permissions or pick another folder") from None
+
+    folder = os.path.abspath(os.fspath(folder))
+    probe(folder)
+    for sub in subfolders:
+        path = os.path.join(folder, sub)
+        if os.path.exists(path):
+            probe(path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 
 from scemos_jax.errors import ScemosError
 
@@ -81,6 +82,12 @@ def run(args) -> int:
     models = load_models(args.workdir)
     scene, scene_id = _scene(args, models)
     start = _start(args.start)
+    if start is not None:  # a body must fit there: not outside the room, in a wall or in the sofa
+        from scemos_jax.generate.start import place_start
+
+        start, moved = place_start(scene, start, ceiling_cut=models.ceiling_cut)
+        if moved:
+            print(f"scemos generate: {moved}", file=sys.stderr, flush=True)
     yaw = None if args.yaw is None else math.radians(args.yaw)
     [motion] = generate(models, [scene], [args.text], None if start is None else [start],
                         None if yaw is None else [yaw], frames=args.frames, cfg_scale=args.cfg_scale, seed=args.seed,

@@ -19,7 +19,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from scemos_jax.configs import load_config
-    from scemos_jax.pipeline import plan_stages, run_pipeline
+    from scemos_jax.io_utils import check_writable
+    from scemos_jax.pipeline import layout, plan_stages, run_pipeline
 
     config = load_config(args.config, getattr(args, "config_overrides", []))
     if args.plan:
@@ -27,6 +28,8 @@ def run(args) -> int:
             print(f"stage {name}: {'skip (done)' if status == 'done' else 'run'} (hash {digest})")
         return 0
     only = [s.strip() for s in args.only.split(",")] if args.only else None
+    check_writable(args.workdir, (layout.TOKENIZER, layout.PLANNER, layout.REFINER, layout.EVALUATOR,
+                                  layout.BASELINES, layout.STAGES))  # not after the first stages
     results = run_pipeline(config, args.workdir, only=only, force=args.force, progress=not args.no_progress,
                            workers=args.workers, log=lambda line: print(line, flush=True))
     ran = [n for n, status in results if status == "ran"]

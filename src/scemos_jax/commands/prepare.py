@@ -20,10 +20,12 @@ def run(args) -> int:
     from scemos_jax.data import cache
     from scemos_jax.data.prepare import prepare
     from scemos_jax.errors import ScemosError
+    from scemos_jax.io_utils import check_writable
 
     config = configs.load_config(args.config, getattr(args, "config_overrides", []))
     if not str(config.data.get("root", "")):
         raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
+    check_writable(cache.cache_root(config))  # the cache is written beside the dataset
     parts = [p.strip() for p in args.parts.split(",")] if args.parts else None
     unknown = [p for p in parts or [] if p not in cache.PARTS]
     if unknown:

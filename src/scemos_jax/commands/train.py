@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from scemos_jax.configs import load_config
 from scemos_jax.errors import ScemosError
+from scemos_jax.io_utils import check_writable
 
 NAME = "train"
+# The folders train() writes in WORKDIR (checkpoints, TensorBoard events, PNG curves).
+TRAIN_FOLDERS = ("checkpoints", "events", "plots")
 HELP = "train one model (tokenizer, planner, refiner or evaluator) from a config; reruns resume"
 
 
@@ -27,6 +30,7 @@ def run(args) -> int:
         raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
     task = get_task(config)
     require_pipeline()  # before the workdir is touched
+    check_writable(args.workdir, TRAIN_FOLDERS)  # not after the first steps or checkpoint
     check_cache(config)  # the dataset is valid and prepared, also before the workdir is touched
     train(config, args.workdir, task, force=args.force, progress=not args.no_progress)
     return 0

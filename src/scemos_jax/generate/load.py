@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import pathlib
 import sys
 from typing import Any
@@ -75,6 +76,30 @@ def _sample_batch(spec) -> dict:
     return {k: np.zeros((1,) + tuple(e[0]), np.dtype(e[1])) for k, e in spec.items()}
 
 
+class _DropMessage(logging.Filter):
+    def __init__(self, prefix: str):
+        super().__init__()
+        self.prefix = prefix
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith(self.prefix)
+
+
+def _read_only_manager(ckpt_dir: pathlib.Path):
+    """An orbax CheckpointManager that never writes. Options that read_only would override are set
+    to agree with it, and orbax's notice that the folder is read only (logged on every open) is
+    dropped: generate and evaluate open several workdirs per run, and the notice is no news."""
+    import orbax.checkpoint as ocp
+
+    options = ocp.CheckpointManagerOptions(read_only=True, create=False, save_interval_steps=0)
+    absl_logger, quiet = logging.getLogger("absl"), _DropMessage("Given directory is read only")
+    absl_logger.addFilter(quiet)
+    try:
+        return ocp.CheckpointManager(ckpt_dir, item_names=("state", "data", "meta"), options=options)
+    finally:
+        absl_logger.removeFilter(quiet)
+
+
 def restore_variables(train_workdir: str | pathlib.Path, expected_task: str | None = None) -> tuple[Any, dict]:
     """(config, variables {"params", ...}) of the newest intact checkpoint of a train workdir."""
     import orbax.checkpoint as ocp
@@ -98,8 +123,7 @@ def restore_variables(train_workdir: str | pathlib.Path, expected_task: str | No
     tx = make_optimizer(config.optimizer, int(config.total_steps))
     batch = _sample_batch(task.batch_spec)
     abstract = jax.eval_shape(lambda: create_state(task.init_variables(jax.random.PRNGKey(0), batch), tx, 0))
-    manager = ocp.CheckpointManager(ckpt_dir, item_names=("state", "data", "meta"),
-                                    options=ocp.CheckpointManagerOptions(create=False, read_only=True))
+    manager = _read_only_manager(ckpt_dir)
     problems = []
     try:
         for step in reversed(steps):

@@ -10,6 +10,10 @@ from scemos_jax.errors import ScemosError
 from scemos_jax.io_utils import atomic_path
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+# imageio-ffmpeg starts ffmpeg with preexec_fn=os.setpgrp (so that Ctrl-C spares it), which runs
+# Python in a child forked from this multithreaded (JAX) process, and JAX warns on every video.
+# Without it the start is a plain spawn; Ctrl-C then stops ffmpeg too, and the partial file is removed.
+_NO_PREEXEC = ("IMAGEIO_FFMPEG_NO_PREVENT_SIGINT", "1")
 
 
 class VideoWriter:
@@ -38,6 +42,7 @@ class VideoWriter:
         self._target = atomic_path(self.path)
         self._tmp = self._target.__enter__()
         if self.suffix == ".mp4":
+            os.environ.setdefault(*_NO_PREEXEC)
             self._writer = imageio.get_writer(self._tmp, format="FFMPEG", mode="I", fps=self.fps,
                                               codec="libx264", pixelformat="yuv420p", quality=7,
                                               macro_block_size=16, ffmpeg_log_level="error")
