@@ -72,10 +72,13 @@ def test_feet_planted_during_stance_are_still():
     steps = path_steps(char, plan_path(room.free, a, b), feet_of(char, st), room.surface_height)
     p, contact = animate_steps(char, st, steps, FPS)
     j = pose_joints(char, p)
-    for side, ankle in enumerate((7, 8)):
+    for side, (ankle, toe) in enumerate(((7, 10), (8, 11))):
         planted = contact[1:, side] & contact[:-1, side]
-        moved = np.linalg.norm(np.diff(j[:, ankle], axis=0), axis=1)[planted]
-        assert moved.max() < 1e-9                                 # a stance foot does not move at all
+        flat = planted & (p.foot_pitch[1:, side] == 0) & (p.foot_pitch[:-1, side] == 0)
+        moved = np.linalg.norm(np.diff(j, axis=0), axis=-1)
+        assert moved[planted, toe].max() < 1e-9                  # a stance foot's toe does not move at all,
+        assert moved[flat, ankle].max() < 1e-9                   # nor its ankle until the heel lifts
+        assert (p.foot_pitch[:, side] < -0.5).any()              # heel-off before a stride
     assert contact.all(axis=1).any() and (~contact).any()
 
 

@@ -3,7 +3,8 @@ sequence that breaks one, and the tests assert the same functions.
 
 Thresholds (docs/synthetic_motions.md): foot sliding in contact < 1 cm/s mean, bone-length drift
 < 1e-5 m, capsule penetration of furniture and walls <= PENETRATION_TOL, no joint below the floor
-or inside a solid, and, while seated, the capsule body touching the seat.
+or inside a solid, while seated the capsule body touching the seat, and a person's gait
+(gait.py: stance share, pelvis speed within a stride, swing, cadence, speed, walks that walk).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from scemos_jax.body.capsules import CAPSULE_NAMES, capsule_clearance
+from scemos_jax.data.synthetic.gait import gait_figures, gait_problems
 from scemos_jax.skeleton import FOOT_JOINTS, PARENTS
 
 MAX_FOOT_SLIDE = 0.01         # m/s, mean horizontal speed of feet in contact
@@ -50,12 +52,13 @@ def foot_slide(joints: np.ndarray, fps: float, contacts: np.ndarray) -> float:
     return float(v[both].mean()) if both.any() else 0.0
 
 
-def check_sequence(joints, fps: float, sdf_fn, surface_height, rest_heights, seated=()) -> list[str]:
+def check_sequence(joints, fps: float, sdf_fn, surface_height, rest_heights, seated=(), annotations=()) -> list[str]:
     """All rule violations of one sequence (empty = accept).
 
     joints (T, 22, 3) world metres; sdf_fn (N, 3) -> (N,) signed distance to every solid;
     surface_height (N, 2) -> (N,); rest_heights (4,) flat-standing heights of FOOT_JOINTS;
-    seated: (start, end, seat_height) frame ranges in which the body must touch the seat.
+    seated: (start, end, seat_height) frame ranges in which the body must touch the seat;
+    annotations: the sequence's Annotations (each "walk" must cover gait.MIN_WALK_DISTANCE).
     """
     j = np.asarray(joints, np.float64)
     problems = []
@@ -82,4 +85,4 @@ def check_sequence(joints, fps: float, sdf_fn, surface_height, rest_heights, sea
         clear = clearance[start:end][:, list(_SEAT_CAPSULES)].min(axis=1)
         if len(clear) and clear.max() > SEAT_CONTACT:
             problems.append(f"no seat contact in frames {start}..{end} (gap {clear.max() * 100:.1f} cm)")
-    return problems
+    return problems + gait_problems(gait_figures(j, fps, annotations))

@@ -1,9 +1,11 @@
 """Footstep animation: a list of footsteps -> rig parameters with planted feet.
 
-A foot in stance does not move at all (its ankle target is constant); a swinging foot lifts
-first, travels with a minimum-jerk profile and lands straight down, clearing the higher of its
-start and landing surfaces by `clearance`. The pelvis follows the support between the feet, at the
-standing height above the surface underfoot, and is lowered where a leg would not reach.
+Feet come from foot_tracks.py: a planted foot never slides (its heel peels off about the toe
+before a stride), a swinging foot clears the higher of its start and landing surfaces by
+`clearance`. The pelvis moves smoothly through the support points between the feet (one per
+step, passed just before the landing) with a person's small speed rise and fall within each
+step and a sideways sway over the planted foot, at the standing height above the surface
+underfoot, lowered where a leg would not reach.
 """
 
 from __future__ import annotations
@@ -11,14 +13,19 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from scipy.interpolate import PchipInterpolator
 
 from scemos_jax.data.synthetic.character import Character
-from scemos_jax.data.synthetic.motion_curves import min_jerk, nearest_angle, smooth, window
+from scemos_jax.data.synthetic.foot_tracks import foot_tracks
+from scemos_jax.data.synthetic.motion_curves import min_jerk, nearest_angle, smooth
 from scemos_jax.data.synthetic.motion_rig import RigParams
 from scemos_jax.rotations import yaw_to_matrix
 
 LEG_REACH = 0.99       # fraction of the full leg length the pelvis height cap allows
-HORIZONTAL_LAG = 0.15  # fraction of a swing at each end during which the foot moves only vertically
+SWING_FRAC = 0.78      # swing / step time: a swing is 39 % of the stride, stance 61 % (people ~60 %)
+PASS = 0.70            # the pelvis passes the point between the feet this far into a step (landing: SWING_FRAC)
+SPEED_SWING = 0.18     # relative rise and fall of the pelvis speed within a step (std/mean ~11 %)
+SWAY = 0.12            # sideways pelvis shift over the planted foot, in foot widths
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,23 +49,32 @@ def feet_of(char: Character, state: RigParams) -> list[dict]:
     return out
 
 
-def _swing_height(s: np.ndarray, y0: float, y1: float, clearance: float) -> np.ndarray:
-    """Sole height over swing phase s in [0, 1]: rise to the apex, then land; upward steps peak
-    early and downward ones late, so the foot is above the higher surface while it crosses the edge."""
-    apex = max(y0, y1) + clearance
-    t_apex = 0.4 if y1 > y0 + 0.02 else (0.6 if y1 < y0 - 0.02 else 0.5)
-    up = y0 + (apex - y0) * min_jerk(s / t_apex)
-    down = apex + (y1 - apex) * min_jerk((s - t_apex) / (1.0 - t_apex))
-    return np.where(s < t_apex, up, down)
+def _pelvis_xz(t: np.ndarray, start_xz: np.ndarray, knots_t: np.ndarray, knots_xz: np.ndarray) -> np.ndarray:
+    """(N+1, 2) pelvis track through the support points: monotone cubic through `knots_xz` at
+    `knots_t`, at rest at the start and after the last knot; between knots the speed rises and
+    falls by +-SPEED_SWING around its mean, fastest at the knots (double support)."""
+    if len(knots_t) == 0:
+        return np.repeat(np.asarray(start_xz, np.float64)[None], len(t), 0)
+    kt = np.r_[-1.0, 0.0, knots_t, knots_t[-1] + 1.0]           # repeated ends: zero velocity there
+    kx = np.concatenate([[start_xz, start_xz], knots_xz, knots_xz[-1:]])
+    xz = PchipInterpolator(kt, kx, axis=0)(t)
+    v = np.gradient(xz, t, axis=0)
+    speed = np.linalg.norm(v, axis=1)
+    k = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, len(kt) - 2)
+    span = kt[k + 1] - kt[k]
+    phase = 2 * np.pi * (t - kt[k]) / span
+    surge = SPEED_SWING * speed * span / (2 * np.pi) * np.sin(phase)
+    return xz + (surge / np.maximum(speed, 1e-9))[:, None] * v
 
 
 def animate_steps(char: Character, state: RigParams, steps: list[Step], fps: float,
-                  step_time: float = 0.55, swing_frac: float = 0.7, clearance: float = 0.07,
+                  step_time: float = 0.55, swing_frac: float = SWING_FRAC, clearance: float = 0.07,
                   lead: float = 0.15, settle: float = 0.4, fade: float = 0.5):
     """Animate `steps` from the standing 1-frame `state`.
 
     Returns (params, contact): params covers the frames after `state` (N frames), contact (N, 2)
-    bool is True while each foot is planted. Durations in seconds.
+    bool is True while each foot is planted. Durations in seconds; a foot swings for
+    swing_frac * step_time and the next step starts a step_time later.
     """
     feet = feet_of(char, state)
     n = len(steps)
@@ -66,42 +82,23 @@ def animate_steps(char: Character, state: RigParams, steps: list[Step], fps: flo
     total = lead + max(n - 1, 0) * step_time + (swing if n else 0.0) + settle
     N = max(2, int(np.ceil(total * fps)))
     t = np.arange(N + 1) / fps                                  # frame 0 = the given state
-    xz = np.zeros((2, N + 1, 2))
-    sole = np.zeros((2, N + 1))
-    yaw = np.zeros((2, N + 1))
-    ground = np.zeros((2, N + 1))                               # surface under each foot's track
-    contact = np.ones((2, N + 1), bool)
-    for side in range(2):
-        xz[side] = feet[side]["xz"]
-        sole[side] = ground[side] = feet[side]["ground"]
-        yaw[side] = feet[side]["yaw"]
-    current = [dict(f) for f in feet]
-    for i, st in enumerate(steps):
-        k, t0 = st.side, lead + i * step_time
-        s = (t - t0) / swing
-        during, after = (s > 0) & (s < 1), s >= 1
-        prev = current[k]
-        new_yaw = nearest_angle(st.yaw, prev["yaw"])
-        h = min_jerk(window(s[during], HORIZONTAL_LAG, 1.0 - HORIZONTAL_LAG))
-        xz[k, during] = prev["xz"] + (np.asarray(st.xz) - prev["xz"]) * h[:, None]
-        yaw[k, during] = prev["yaw"] + (new_yaw - prev["yaw"]) * h
-        sole[k, during] = _swing_height(s[during], prev["ground"], st.ground, clearance)
-        ground[k, during] = prev["ground"] + (st.ground - prev["ground"]) * h
-        contact[k, during] = False
-        xz[k, after], yaw[k, after], sole[k, after], ground[k, after] = st.xz, new_yaw, st.ground, st.ground
-        current[k] = {"xz": np.asarray(st.xz, np.float64), "ground": float(st.ground), "yaw": new_yaw}
+    starts = lead + np.arange(n) * step_time
+    # The pelvis passes over the point between the feet shortly before each landing.
+    support, now = [], [f["xz"] for f in feet]
+    for st in steps:
+        now[st.side] = np.asarray(st.xz, np.float64)
+        support.append(0.5 * (now[0] + now[1]))
+    centre = _pelvis_xz(t, state.pelvis[-1, [0, 2]], starts + PASS * step_time, np.asarray(support).reshape(-1, 2))
+    tr = foot_tracks(char, feet, steps, t, starts, step_time, swing, clearance, centre)
+    ankle, xz, contact = tr.ankle, tr.xz, tr.planted
+    body_yaw = smooth(0.5 * (tr.yaw[:, 0] + tr.yaw[:, 1]), 0.12 * fps)
+    # Sideways over the planted foot while the other swings.
+    sway = smooth(contact[0].astype(float) - contact[1].astype(float), 0.1 * fps)
+    left = np.stack([np.cos(body_yaw), -np.sin(body_yaw)], -1)
+    centre = smooth(centre + (SWAY * char.foot_width * sway)[:, None] * left, 0.04 * fps)
+    target_y = smooth(0.5 * (tr.ground[0] + tr.ground[1]), 0.12 * fps) + char.standing_pelvis_height()
 
-    ankle = np.stack([np.concatenate([xz[s][:, :1], (sole[s] + char.ankle_height)[:, None], xz[s][:, 1:]], 1)
-                      for s in range(2)], 1)                    # (N+1, 2, 3)
-    # Pelvis over the support, shifted towards the planted foot.
-    sigma = 0.12 * fps
-    w_left = smooth(0.5 + 0.12 * (contact[0].astype(float) - contact[1].astype(float)), 0.08 * fps)
-    centre = smooth(w_left[:, None] * xz[0] + (1 - w_left[:, None]) * xz[1], sigma)
-    body_yaw = smooth(0.5 * (yaw[0] + yaw[1]), sigma)
-    target_y = smooth(0.5 * (ground[0] + ground[1]), sigma) + char.standing_pelvis_height()
-
-    f0 = np.exp(0.0) * (1.0 - min_jerk(t / fade))              # start offsets fade out over `fade` s
-    centre = centre + (state.pelvis[-1, [0, 2]] - centre[0]) * f0[:, None]
+    f0 = 1.0 - min_jerk(t / fade)                              # start offsets fade out over `fade` s
     body_yaw = body_yaw + (state.yaw[-1] - body_yaw[0]) * f0
     target_y = target_y + (state.pelvis[-1, 1] - target_y[0]) * f0
 
@@ -127,8 +124,8 @@ def animate_steps(char: Character, state: RigParams, steps: list[Step], fps: flo
 
     params = RigParams(
         pelvis=np.stack([centre[:, 0], pelvis_y, centre[:, 1]], 1), yaw=body_yaw,
-        pitch=state.pitch[-1] * f0, lean=lean, ankle=ankle, foot_yaw=np.stack([yaw[0], yaw[1]], 1),
-        foot_pitch=np.zeros((N + 1, 2)), arm_flex=arm_flex, arm_abd=abd, elbow=elbow)
+        pitch=state.pitch[-1] * f0, lean=lean, ankle=ankle, foot_yaw=tr.yaw,
+        foot_pitch=tr.pitch, arm_flex=arm_flex, arm_abd=abd, elbow=elbow)
     return RigParams(**{k: getattr(params, k)[1:] for k in params.__dataclass_fields__}), contact[:, 1:].T
 
 

@@ -14,6 +14,13 @@ def min_jerk(s) -> np.ndarray:
     return s ** 3 * (10.0 + s * (-15.0 + 6.0 * s))
 
 
+def glide(s) -> np.ndarray:
+    """0 -> 1 blend of s clipped to [0, 1] whose speed 1 - (2s-1)^4 stays near its peak through
+    the middle (peak 1.25 x mean, like a swinging foot) and is zero at both ends."""
+    x = 2.0 * np.clip(np.asarray(s, np.float64), 0.0, 1.0) - 1.0
+    return (5.0 * x - x ** 5 + 4.0) / 8.0
+
+
 def ramp(n: int, start: float = 0.0, end: float = 1.0) -> np.ndarray:
     """(n,) phases in (0, 1]: frames 1..n of an n-frame transition (frame 0 is the previous state)."""
     return np.arange(1, n + 1, dtype=np.float64) / max(n, 1) * (end - start) + start

@@ -9,8 +9,12 @@ import numpy as np
 
 from scemos_jax.data.synthetic.character import Character
 from scemos_jax.data.synthetic.locomotion import Step
+from scemos_jax.data.synthetic.motion_curves import nearest_angle
+from scemos_jax.skeleton import yaw_left
 
-COARSE = 2          # plan on cells of COARSE x COARSE fine cells (0.10 m for the 0.05 m grid)
+COARSE = 2                       # plan on cells of COARSE x COARSE fine cells (0.10 m for the 0.05 m grid)
+MAX_STEP_TURN = np.radians(45)   # turn a walking step adds to the feet
+BLEND_TURN = np.radians(100)     # most of a turn spread over the first or last steps; more is turned on the spot
 
 
 class NoPath(Exception):
@@ -123,10 +127,16 @@ def _chaikin(poly: np.ndarray, iterations: int) -> np.ndarray:
     return poly
 
 
-def path_steps(char: Character, path: np.ndarray, feet: list[dict], surface_height) -> list[Step]:
+def path_steps(char: Character, path: np.ndarray, feet: list[dict], surface_height,
+               start_yaw: float | None = None, end_yaw: float | None = None) -> list[Step]:
     """Alternating footsteps along a path (K, 2), starting from the planted `feet` and ending
-    with both feet side by side at the path's end, facing along its last direction.
+    with both feet side by side at the path's end.
 
+    The first step is half a step and the last one closes the feet, so the walk speeds up and
+    slows down over one step. Feet point along the path, except that a turn from `start_yaw` (the
+    body's facing) into the path and from the path into `end_yaw` is spread over the first and
+    last steps, MAX_STEP_TURN per step and at most BLEND_TURN each (the caller turns on the spot
+    what is left).
     surface_height maps (N, 2) x, z to (N,) surface y (the ground under each footstep).
     """
     path = path[np.r_[True, np.linalg.norm(np.diff(path, axis=0), axis=1) > 1e-9]]   # no repeated points
@@ -136,31 +146,36 @@ def path_steps(char: Character, path: np.ndarray, feet: list[dict], surface_heig
     if total < 0.05 or len(path) < 2:
         return []
     tang = np.gradient(path, s, axis=0)
-    yaw_at = np.arctan2(tang[:, 0], tang[:, 1])
-    n = max(1, int(np.ceil(total / char.step_length)))
+    yaw_at = np.unwrap(np.arctan2(tang[:, 0], tang[:, 1]))
+    n = int(np.ceil(total / char.step_length + 0.5))     # steps before the closing one
+    spacing = total / (n - 0.5)
     first_dir = path[min(len(path) - 1, 4)] - path[0]
     # Lead with the foot that is behind along the first direction; if level, the right one.
     behind = [float(np.dot(f["xz"] - path[0], first_dir)) for f in feet]
     side = 0 if behind[0] < behind[1] - 0.02 else 1
+    q = np.r_[(np.arange(1, n + 1) - 0.5) * spacing, total]       # arc length of each step, closing last
+    yaw = np.interp(q, s, yaw_at)
+    yaw[-1] = yaw[-2]
+    k = np.arange(1, len(q) + 1)
+    if start_yaw is not None:
+        yaw = yaw + blend_turn(_clip_turn(nearest_angle(start_yaw, yaw[0]) - yaw[0]), k)
+    if end_yaw is not None:
+        # The closing pair both face the end: the body stands square.
+        yaw = yaw + blend_turn(_clip_turn(nearest_angle(end_yaw, yaw[-1]) - yaw[-1]), np.maximum(k[::-1] - 2, 0))
     steps = []
-    half = char.foot_width / 2
-
-    def at(q):
-        x = np.interp(q, s, path[:, 0]), np.interp(q, s, path[:, 1])
-        k = min(int(np.searchsorted(s, q)), len(s) - 1)
-        y = float(np.arctan2(np.sin(yaw_at[k]), np.cos(yaw_at[k])))
-        return np.array(x), y
-
-    for k in range(1, n + 1):
-        # The first step is half a step: from standing, the lead foot only passes the other by one step.
-        q = total * min(1.0, (k - 0.5) / n) if k < n else total
-        p, y = at(q)
-        left = np.array([np.cos(y), -np.sin(y)])
-        xz = p + (half if side == 0 else -half) * left
-        steps.append(Step(side, tuple(xz), float(surface_height(xz[None])[0]), y))
+    for k in range(len(q)):
+        p = np.array([np.interp(q[k], s, path[:, 0]), np.interp(q[k], s, path[:, 1])])
+        xz = p + (1.0 if side == 0 else -1.0) * char.foot_width / 2 * yaw_left(yaw[k])
+        steps.append(Step(side, tuple(xz), float(surface_height(xz[None])[0]), float(yaw[k])))
         side = 1 - side
-    p, y = at(total)
-    left = np.array([np.cos(y), -np.sin(y)])
-    xz = p + (half if side == 0 else -half) * left
-    steps.append(Step(side, tuple(xz), float(surface_height(xz[None])[0]), y))
     return steps
+
+
+def _clip_turn(delta: float) -> float:
+    return float(np.clip(delta, -BLEND_TURN, BLEND_TURN))
+
+
+def blend_turn(delta: float, k: np.ndarray) -> np.ndarray:
+    """Yaw offsets from the path of steps `k` steps away from a facing `delta` (rad) off it:
+    each step turns MAX_STEP_TURN further towards the path."""
+    return np.sign(delta) * np.maximum(abs(delta) - np.asarray(k) * MAX_STEP_TURN, 0.0)

@@ -11,15 +11,17 @@ import numpy as np
 from scemos_jax.data.synthetic import actions as act
 from scemos_jax.data.synthetic.character import FPS, Character, draw_character
 from scemos_jax.data.synthetic.checks import check_sequence
+from scemos_jax.data.synthetic.gait import MIN_WALK_DISTANCE, path_length
 from scemos_jax.data.synthetic.locomotion import animate_steps, feet_of, turn_steps
 from scemos_jax.data.synthetic.motion_curves import nearest_angle
 from scemos_jax.data.synthetic.motion_sdf import CulledSdf
 from scemos_jax.data.synthetic.motion_rig import RigParams, pose_joints, standing_params
-from scemos_jax.data.synthetic.paths import NoPath, path_steps, plan_path
+from scemos_jax.data.synthetic.paths import BLEND_TURN, NoPath, path_steps, plan_path
 from scemos_jax.data.synthetic.texts import instruction
 from scemos_jax.data.types import Annotation
 
 ACTIVITY_WEIGHTS = {"sit": 0.32, "lie": 0.16, "step": 0.2, "walk": 0.18, "turn": 0.07, "idle": 0.07}
+FREE_WALK = 1.5          # m, nearest goal of a walk to a free spot
 
 
 class Rejected(Exception):
@@ -68,7 +70,9 @@ class _Builder:
         return self.add(animate_steps(self.char, self.state, steps, self.fps, step_time=0.6)[0])
 
     def walk_to(self, goal_xz, final_yaw: float | None = None) -> tuple[int, int]:
-        """Walk along a planned path to `goal_xz` (the point between the feet), then face `final_yaw`."""
+        """Walk along a planned path to `goal_xz` (the point between the feet), then face
+        `final_yaw`. Turns into and out of the path are taken in the first and last steps; only
+        what is beyond BLEND_TURN (a target behind) is turned on the spot."""
         start = self.n
         feet = feet_of(self.char, self.state)
         here = 0.5 * (feet[0]["xz"] + feet[1]["xz"])
@@ -76,16 +80,27 @@ class _Builder:
         if len(path) > 2:
             d = path[min(len(path) - 1, 6)] - path[0]
             heading = float(np.arctan2(d[0], d[1]))
-            if abs(nearest_angle(heading, float(self.state.yaw[-1])) - float(self.state.yaw[-1])) > np.radians(60):
-                self.turn_to(heading)
+            facing = float(self.state.yaw[-1])
+            delta = nearest_angle(heading, facing) - facing
+            if abs(delta) > BLEND_TURN:
+                self.turn_to(facing + delta - np.sign(delta) * BLEND_TURN)
                 feet = feet_of(self.char, self.state)
-            steps = path_steps(self.char, path, feet, self.room.surface_height)
+            steps = path_steps(self.char, path, feet, self.room.surface_height,
+                               start_yaw=float(self.state.yaw[-1]), end_yaw=final_yaw)
             if steps:
                 self.add(animate_steps(self.char, self.state, steps, self.fps,
                                        step_time=float(self.rng.uniform(0.5, 0.6)))[0])
         if final_yaw is not None:
             self.turn_to(final_yaw)
         return start, self.n
+
+    def walked(self, start: int, end: int) -> bool:
+        """Whether the pelvis covers MIN_WALK_DISTANCE (with 5 cm to spare) in frames [start, end):
+        only such spans are annotated as walks."""
+        if end <= start:
+            return False
+        pelvis = RigParams.concat(self.parts).pelvis[start:end][:, [0, 2]]
+        return path_length(pelvis, self.fps) >= MIN_WALK_DISTANCE + 0.05
 
     def idle(self, seconds: float) -> tuple[int, int]:
         return self.add(act.idle(self.char, self.state, self.fps, seconds, self.rng))
@@ -106,11 +121,12 @@ def _sit(b: _Builder, obj) -> None:
     down = b.parts[-1]
     h0, h1 = b.idle(float(b.rng.uniform(1.5, 4.0)))
     b.seated.append((h0, h1, seat.height))
-    if combined:
+    if not b.walked(w0, w1):
+        b.annotate(w0, h1, instruction(b.rng, "sit", obj.name), "sit", obj.instance_id)
+    elif combined:
         b.annotate(w0, h1, instruction(b.rng, "walk_sit", obj.name), "sit", obj.instance_id)
     else:
-        if w1 > w0:
-            b.annotate(w0, w1, instruction(b.rng, "walk", obj.name), "walk", obj.instance_id)
+        b.annotate(w0, w1, instruction(b.rng, "walk", obj.name), "walk", obj.instance_id)
         b.annotate(s0, h1, instruction(b.rng, "sit", obj.name), "sit", obj.instance_id)
     u0, u1 = b.add(_stand(down, b))
     b.annotate(u0, u1, instruction(b.rng, "stand_up", obj.name), "stand_up", obj.instance_id)
@@ -153,11 +169,12 @@ def _lie(b: _Builder, obj) -> None:
     _, l1 = b.add(act.lie_down(b.char, b.state, lying, b.fps))
     lie_seg = b.parts[-1]
     _, h1 = b.idle(float(b.rng.uniform(2.0, 5.0)))
-    if b.rng.random() < 0.5 and w1 > w0:
+    separate, walked = b.rng.random() < 0.5, b.walked(w0, w1)
+    if walked and separate:
         b.annotate(w0, w1, instruction(b.rng, "walk", obj.name), "walk", obj.instance_id)
         b.annotate(s0, h1, instruction(b.rng, "lie", obj.name), "lie", obj.instance_id)
     else:
-        b.annotate(w0, h1, instruction(b.rng, "walk_lie", obj.name), "lie", obj.instance_id)
+        b.annotate(w0, h1, instruction(b.rng, "walk_lie" if walked else "lie", obj.name), "lie", obj.instance_id)
     g0, _ = b.add(_stand(lie_seg, b))
     _, g1 = b.add(_stand(sit_seg, b))
     b.annotate(g0, g1, instruction(b.rng, "get_up", obj.name), "get_up", obj.instance_id)
@@ -166,7 +183,7 @@ def _lie(b: _Builder, obj) -> None:
 def _step(b: _Builder, obj) -> None:
     a = obj.affordances["step"]
     w0, w1 = b.walk_to(np.asarray(a["front"], float), float(a["yaw"]))
-    if w1 > w0 and b.rng.random() < 0.5:
+    if b.walked(w0, w1) and b.rng.random() < 0.5:
         b.annotate(w0, w1, instruction(b.rng, "walk", obj.name), "walk", obj.instance_id)
         u0 = w1
     else:
@@ -181,21 +198,25 @@ def _step(b: _Builder, obj) -> None:
 
 
 def _walk(b: _Builder) -> None:
-    free = np.argwhere(b.room.free.main_component())
+    """Walk to an object or to a free spot at least FREE_WALK m away; a walk that covers less
+    than MIN_WALK_DISTANCE is not kept."""
+    free = b.room.free.to_world(np.argwhere(b.room.free.main_component()))
+    here = b.state.pelvis[-1, [0, 2]]
     if b.rng.random() < 0.6 and b.room.objects:
         obj = b.room.objects[int(b.rng.integers(len(b.room.objects)))]
         centre = 0.5 * (np.asarray(obj.bbox_min)[[0, 2]] + np.asarray(obj.bbox_max)[[0, 2]])
-        cells = b.room.free.to_world(free)
-        d = np.linalg.norm(cells - centre, axis=1)
-        goal = cells[int(np.argmin(d))]
-        w0, w1 = b.walk_to(goal)
-        if w1 > w0:
-            b.annotate(w0, w1, instruction(b.rng, "walk", obj.name), "walk", obj.instance_id)
+        goal = free[int(np.argmin(np.linalg.norm(free - centre, axis=1)))]
+        text, target = instruction(b.rng, "walk", obj.name), obj.instance_id
     else:
-        goal = b.room.free.to_world(free[int(b.rng.integers(len(free)))])[0]
-        w0, w1 = b.walk_to(goal)
-        if w1 > w0:
-            b.annotate(w0, w1, instruction(b.rng, "walk_free"), "walk", None)
+        far = free[np.linalg.norm(free - here, axis=1) >= FREE_WALK]
+        if len(far) == 0:
+            raise act.Infeasible(f"no free spot {FREE_WALK} m away")
+        goal = far[int(b.rng.integers(len(far)))]
+        text, target = instruction(b.rng, "walk_free"), None
+    w0, w1 = b.walk_to(goal)
+    if not b.walked(w0, w1):
+        raise act.Infeasible(f"the walk covers less than {MIN_WALK_DISTANCE} m")
+    b.annotate(w0, w1, text, "walk", target)
 
 
 def _turn(b: _Builder) -> None:
@@ -250,7 +271,7 @@ def make_sequence(room, rng: np.random.Generator, fps: float = FPS, max_seconds:
     joints = pose_joints(char, params)
     rest = np.array([char.ankle_height, char.toe_height, char.ankle_height, char.toe_height])
     problems = check_sequence(joints.astype(np.float32), fps, CulledSdf(room.boxes), room.surface_height, rest,
-                              b.seated)
+                              b.seated, b.annotations)
     if problems:
         raise Rejected("; ".join(problems))
     return Sequence(joints.astype(np.float32), fps, b.annotations, char.height, done)
