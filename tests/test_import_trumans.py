@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import shutil
@@ -200,7 +201,7 @@ def test_only_one_object_array_and_object_mat_001_name(release, tmp_path):
     ds = open_dataset(out)
     assert "object_mat" in ds.extra_names
     np.testing.assert_array_equal(ds.sequence(f"{SEG1}.0").extra("object_mat"), release[1]["object_mat"][100:180])
-    assert ds.info["import_report"]["notes"] == ["object_mat.npy read from object_mat-001.npy"]
+    assert ds.info["import_report"]["notes"][0] == "object_mat.npy read from object_mat-001.npy"
     os.remove(os.path.join(src, "object_flag.npy"))
     out = str(tmp_path / "half")
     import_trumans(src, out, OPTS)
@@ -249,6 +250,8 @@ def test_smplx_fit_to_human_joints_is_reported(release, tmp_path):
     src = _copy(release, tmp_path)
     model_path = write_random_smplx(str(tmp_path / "SMPLX_MALE.npz"))
     opts = TrumansOptions(min_frames=5, progress=False, frame_index="frame_id", smplx_model=model_path)
+    without = check_trumans(src, dataclasses.replace(opts, smplx_model=None))["import_report"]
+    assert "smplx_fit" not in without and "pass --smplx-model to check that they agree" in without["notes"][0]
     fit = check_trumans(src, opts)["import_report"]["smplx_fit"]
     assert not fit["under_1mm"] and fit["max_m"] > 0.01         # the fixture's joints are not SMPL-X
     w = release[1]

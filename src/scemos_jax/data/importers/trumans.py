@@ -17,6 +17,7 @@ Three passes, each over memory-mapped arrays:
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import re
@@ -188,6 +189,9 @@ def check_release(src: str, options: TrumansOptions, strict: bool = True) -> Che
     else:
         betas = None
     has_params = all(n in release.arrays for n in SMPLX_ARRAYS)
+    if options.smplx_model is None and has_params and release.has_joints:
+        report.notes.append("human_joints.npy and the SMPL-X parameters are both present: pass --smplx-model "
+                            "to check that they agree")
     if options.smplx_model is not None and has_params:
         smplx_path = resolve_smplx_path(options.smplx_model, options.gender)
         model = SmplxJoints(smplx_path, betas)
@@ -204,7 +208,8 @@ def check_release(src: str, options: TrumansOptions, strict: bool = True) -> Che
                 "joints": "smplx" if need_smplx else "human_joints.npy",
                 "smplx_model": smplx_path if need_smplx else None, "gender": options.gender if need_smplx else None,
                 "betas": betas_source if need_smplx else None,
-                "betas_values": np.asarray(betas).reshape(-1)[:64].tolist() if (need_smplx and betas is not None) else None,
+                "betas_sha1": hashlib.sha1(np.ascontiguousarray(betas, np.float32).tobytes()).hexdigest()
+                if (need_smplx and betas is not None) else None,
                 "min_frames": int(options.min_frames), "num_frames": release.num_frames,
                 "augmented": bool(options.augmented), "frame_index": options.frame_index or "frame_id"}
     return Checked(release, chosen, spans, room_split, report, settings, smplx)

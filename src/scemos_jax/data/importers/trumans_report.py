@@ -54,7 +54,9 @@ class ImportReport:
                        f"segment-local frames counted by {fi['index']}")
         if f.get("smplx_fit"):
             fit = f["smplx_fit"]
-            out.append(f"SMPL-X vs human_joints[:, :22] over {fit['frames']} frames: mean {fit['mean_m'] * 1e3:.3f} mm, "
+            body = f.get("body", {})
+            out.append(f"SMPL-X ({body.get('gender')}, betas {body.get('betas')}) vs human_joints[:, :22] over "
+                       f"{fit['frames']} frames: mean {fit['mean_m'] * 1e3:.3f} mm, "
                        f"max {fit['max_m'] * 1e3:.3f} mm ({'under' if fit['under_1mm'] else 'NOT under'} 1 mm)")
         out += self.notes
         for k, v in self.totals().items():
