@@ -1,12 +1,17 @@
-"""`scemos synth` end to end on 3 scenes: valid dataset, every split non-empty, same bytes for any worker count."""
+"""`scemos synth` end to end on 3 scenes: valid dataset, every split non-empty, a person's gait in
+what it wrote, refused sequences named, same bytes for any worker count."""
 
 import json
 import os
 
+import numpy as np
 import pytest
 
 from scemos_jax.cli import main
 from scemos_jax.data import open_dataset, validate_dataset
+from scemos_jax.data.synthetic import world
+from scemos_jax.data.synthetic.gait import RANGES, gait_figures, gait_problems, strides
+from scemos_jax.data.synthetic.sequences import Rejected
 from scemos_jax.data.synthetic.world import split_scenes
 
 
@@ -50,3 +55,25 @@ def test_split_is_70_10_20_and_never_empty():
     assert (s.count("train"), s.count("val"), s.count("test")) == (70, 10, 20)
     s3 = split_scenes(3, 0)
     assert sorted(s3) == ["test", "train", "val"]
+
+
+def test_written_motions_walk_like_a_person(two_runs):
+    a, _ = two_runs
+    pooled = {}
+    for seq in open_dataset(a).sequences():
+        joints = np.asarray(seq.joints, np.float64)                 # as stored: float32
+        assert gait_problems(gait_figures(joints, seq.fps, seq.annotations)) == [], seq.id
+        for k, v in strides(joints, seq.fps).items():
+            pooled.setdefault(k, []).extend(v)
+    assert len(pooled["speed"]) >= 10
+    for k, (lo, hi) in RANGES.items():
+        assert lo <= np.mean(pooled[k]) <= hi, k
+
+
+def test_a_refused_sequence_is_named(tmp_path, monkeypatch, capsys):
+    def bad_gait(*args, **kwargs):
+        raise Rejected("gait stance_share 75.00 % outside 55..70 %")
+    monkeypatch.setattr(world, "make_sequence", bad_gait)
+    world.synthesize(str(tmp_path / "d"), num_scenes=1, sequences_per_scene=1, workers=1, progress=False)
+    err = capsys.readouterr().err
+    assert "scene_0000_seq00 not written" in err and "stance_share 75.00 %" in err

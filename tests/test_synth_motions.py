@@ -1,5 +1,5 @@
 """Properties of the procedural motions: exact bones, planted feet, no penetration, seat contact,
-seat height changes the pose, bad sequences rejected, determinism."""
+seat height changes the pose, a person's gait, blended turns, bad sequences rejected, determinism."""
 
 import numpy as np
 import pytest
@@ -9,7 +9,11 @@ from scemos_jax.data.synthetic import actions as act
 from scemos_jax.data.synthetic.character import make_character
 from scemos_jax.data.synthetic.checks import (
     MAX_BONE_DRIFT, MAX_FOOT_SLIDE, bone_drift, check_sequence, foot_contacts, foot_slide)
+from scemos_jax.data.synthetic.gait import MIN_WALK_DISTANCE, RANGES, gait_figures, gait_problems, strides
+from scemos_jax.data.synthetic.locomotion import SWING_FRAC, animate_steps, feet_of
 from scemos_jax.data.synthetic.motion_rig import pose_joints, standing_params, two_bone_ik
+from scemos_jax.data.synthetic.paths import BLEND_TURN, MAX_STEP_TURN, path_steps, plan_path
+from scemos_jax.data.types import Annotation
 from scemos_jax.data.synthetic.motion_sdf import CulledSdf
 from scemos_jax.data.synthetic.room import make_room
 from scemos_jax.data.synthetic.room_box import Box
@@ -61,16 +65,21 @@ def test_texts_name_the_target(generated):
                 assert room.objects[a.target].name in a.text
 
 
-def test_feet_planted_during_stance_are_still():
+def _walk_across(swing_frac=SWING_FRAC, start_yaw=None):
+    """A walk across room 3 from its first free cell to its last: (character, path, steps, params, contact)."""
     char = make_character(1.70)
     room = make_room(np.random.default_rng(3), "s")
     free = np.argwhere(room.free.main_component())
-    from scemos_jax.data.synthetic.locomotion import animate_steps, feet_of
-    from scemos_jax.data.synthetic.paths import path_steps, plan_path
     a, b = room.free.to_world(free[0])[0], room.free.to_world(free[-1])[0]
     st = standing_params(char, a, 0.0)
-    steps = path_steps(char, plan_path(room.free, a, b), feet_of(char, st), room.surface_height)
-    p, contact = animate_steps(char, st, steps, FPS)
+    path = plan_path(room.free, a, b)
+    steps = path_steps(char, path, feet_of(char, st), room.surface_height, start_yaw=start_yaw)
+    p, contact = animate_steps(char, st, steps, FPS, swing_frac=swing_frac)
+    return char, path, steps, p, contact
+
+
+def test_feet_planted_during_stance_are_still():
+    char, _, _, p, contact = _walk_across()
     j = pose_joints(char, p)
     for side, (ankle, toe) in enumerate(((7, 10), (8, 11))):
         planted = contact[1:, side] & contact[:-1, side]
@@ -80,6 +89,51 @@ def test_feet_planted_during_stance_are_still():
         assert moved[flat, ankle].max() < 1e-9                   # nor its ankle until the heel lifts
         assert (p.foot_pitch[:, side] < -0.5).any()              # heel-off before a stride
     assert contact.all(axis=1).any() and (~contact).any()
+
+
+def test_generated_world_walks_like_a_person(generated):
+    pooled = {}
+    for _, seq in generated:
+        figures = gait_figures(seq.joints, FPS, seq.annotations)
+        assert gait_problems(figures) == []
+        assert all(d >= MIN_WALK_DISTANCE for d in figures["walk_distances"])
+        for k, v in strides(seq.joints, FPS).items():
+            pooled.setdefault(k, []).extend(v)
+    assert len(pooled["speed"]) >= 10                             # the small world does walk
+    for k, (lo, hi) in RANGES.items():
+        assert lo <= np.mean(pooled[k]) <= hi, k
+    # The targets inside the ranges: stance ~60 %, a steady pelvis, a ~0.4 s swing at 4-5 m/s.
+    assert 0.58 < np.mean(pooled["stance_share"]) < 0.67
+    assert np.mean(pooled["pelvis_variation"]) < 0.13
+    assert 0.35 < np.mean(pooled["swing_time"]) < 0.45
+    assert 3.0 < np.mean(pooled["peak_foot_speed"]) < 5.0
+
+
+def test_gait_checks_reject_walks_no_person_makes():
+    char, _, _, p, _ = _walk_across()
+    good = pose_joints(char, p)
+    assert gait_problems(gait_figures(good, FPS)) == []
+    _, _, _, p_short, _ = _walk_across(swing_frac=0.5)             # a foot that whips through a short swing
+    short = gait_problems(gait_figures(pose_joints(char, p_short), FPS))
+    assert any("stance_share" in m for m in short) and any("swing_time" in m for m in short)
+    hurried = gait_problems(gait_figures(good[::2], FPS))          # the same walk played twice as fast
+    assert any("speed" in m for m in hurried) and any("cadence" in m for m in hurried)
+    surging = good.copy()
+    t = np.arange(len(good)) / FPS
+    surging[:, 0, 0] += 0.06 * np.sin(2 * np.pi * t * 1.8)        # the pelvis surging with every step
+    assert any("pelvis_variation" in m for m in gait_problems(gait_figures(surging, FPS)))
+    shuffle = [Annotation(0, 20, "walk to the sofa", "walk")]       # labelled a walk, moves a few cm
+    assert any("walk annotation" in m for m in gait_problems(gait_figures(good, FPS, shuffle)))
+
+
+def test_turns_are_blended_into_the_first_steps():
+    _, path, plain, _, _ = _walk_across()
+    heading = plain[0].yaw
+    _, _, steps, p, _ = _walk_across(start_yaw=heading + np.radians(90))
+    offsets = np.degrees([s.yaw - q.yaw for s, q in zip(steps, plain)])
+    assert abs(offsets[0] - 45) < 1e-6 and np.allclose(offsets[1:], 0, atol=1e-6)   # 45 deg per step
+    assert abs(np.degrees(p.yaw[-1] - plain[-1].yaw)) < 1                      # facing the path by the end
+    assert np.degrees(BLEND_TURN) >= 90 and np.degrees(MAX_STEP_TURN) == 45
 
 
 def test_seat_height_changes_the_sitting_pose():

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 
 import numpy as np
 from tqdm import tqdm
@@ -15,7 +16,7 @@ from scemos_jax.data.synthetic.sequences import Rejected, make_sequence
 from scemos_jax.data.writer import DatasetWriter
 from scemos_jax.errors import ScemosError
 
-MOTIONS_VERSION = 1
+MOTIONS_VERSION = 2       # 2: the gait of docs/synthetic_motions.md (steady pelvis, heel-off, blended turns)
 MAX_ATTEMPTS = 8          # tries per sequence before the slot is left empty
 
 
@@ -37,20 +38,23 @@ def make_scene(task: tuple) -> dict:
     scene_id = f"scene_{index:04d}"
     room_ss, motion_ss = seq_seed.spawn(2)
     room = make_room(np.random.default_rng(room_ss), scene_id)
-    out, rejected = [], 0
+    out, rejected, dropped = [], 0, []
     for k, ss in enumerate(motion_ss.spawn(sequences_per_scene)):
         rng = np.random.default_rng(ss)
+        seq_id = f"{scene_id}_seq{k:02d}"
         for _ in range(MAX_ATTEMPTS):
             try:
                 seq = make_sequence(room, rng, fps=FPS, max_seconds=max_seconds)
-            except Rejected:
+            except Rejected as e:
                 rejected += 1
+                reason = str(e)
                 continue
-            out.append({"id": f"{scene_id}_seq{k:02d}", "joints": seq.joints, "annotations": seq.annotations,
-                        "height": seq.height})
+            out.append({"id": seq_id, "joints": seq.joints, "annotations": seq.annotations, "height": seq.height})
             break
+        else:
+            dropped.append(f"{seq_id} not written: {MAX_ATTEMPTS} drawn sequences broke the checks, the last: {reason}")
     return {"scene_id": scene_id, "mesh": room.mesh, "objects": room.objects, "info": room.info,
-            "sequences": out, "rejected": rejected}
+            "sequences": out, "rejected": rejected, "dropped": dropped}
 
 
 def synthesize(out_dir: str, num_scenes: int = 100, seed: int = 0, sequences_per_scene: int = 4,
@@ -87,6 +91,8 @@ def synthesize(out_dir: str, num_scenes: int = 100, seed: int = 0, sequences_per
                 for s in r["sequences"]:
                     w.add_sequence(s["id"], r["scene_id"], s["joints"], FPS, s["annotations"])
                 rejected += r["rejected"]
+                for line in r["dropped"]:
+                    tqdm.write(line, file=sys.stderr)      # the refused sequence, by name and reason
         finally:
             if pool is not None:
                 pool.terminate()
