@@ -178,29 +178,7 @@ def check_release(src: str, options: TrumansOptions, strict: bool = True) -> Che
     report.facts["split"] = {"rule": options.split, "text": SPLIT_RULES[options.split],
                              "rooms": {k: sum(v == k for v in room_split.values()) for k in ("train", "val", "test")}}
 
-    smplx_path, smplx, betas_source = None, None, "zeros"
-    if options.betas is not None:
-        betas, betas_source = np.asarray(options.betas, np.float32), "--betas"
-        if release.betas is not None:
-            report.notes.append("--betas overrides betas.npy")
-    elif release.betas is not None:
-        betas = release.betas
-        betas_source = f"betas.npy ({'per frame' if betas.ndim == 2 else 'one shape'})"
-    else:
-        betas = None
-    has_params = all(n in release.arrays for n in SMPLX_ARRAYS)
-    if options.smplx_model is None and has_params and release.has_joints:
-        report.notes.append("human_joints.npy and the SMPL-X parameters are both present: pass --smplx-model "
-                            "to check that they agree")
-    if options.smplx_model is not None and has_params:
-        smplx_path = resolve_smplx_path(options.smplx_model, options.gender)
-        model = SmplxJoints(smplx_path, betas)
-        if release.has_joints:
-            rows = np.concatenate([np.arange(p.start, p.stop) for s in chosen for p in s.pieces] or [np.zeros(0, int)])
-            if len(rows):
-                rows = rows[np.unique(np.linspace(0, len(rows) - 1, min(FIT_ROWS, len(rows))).astype(np.int64))]
-                report.facts["smplx_fit"] = smplx_fit(release.arrays, rows, model)
-        smplx = model if need_smplx else None
+    smplx, smplx_path, betas, betas_source = _body_model(release, options, chosen, need_smplx, report)
     report.facts["body"] = {"joints": "smplx" if need_smplx else "human_joints.npy",
                             "gender": options.gender if smplx_path else None,
                             "betas": betas_source if smplx_path else None}
@@ -213,6 +191,35 @@ def check_release(src: str, options: TrumansOptions, strict: bool = True) -> Che
                 "min_frames": int(options.min_frames), "num_frames": release.num_frames,
                 "augmented": bool(options.augmented), "frame_index": options.frame_index or "frame_id"}
     return Checked(release, chosen, spans, room_split, report, settings, smplx)
+
+
+def _body_model(release: Release, options: TrumansOptions, chosen: list, need_smplx: bool, report: ImportReport):
+    """(SmplxJoints when they are the joint source, model path, betas, where the betas come from).
+
+    Betas: --betas, else betas.npy, else zeros. With both joint sources and a model, the fit of
+    SMPL-X to human_joints over up to FIT_ROWS evenly spaced imported rows goes into the report.
+    """
+    smplx_path, smplx, betas, betas_source = None, None, None, "zeros"
+    if options.betas is not None:
+        betas, betas_source = np.asarray(options.betas, np.float32), "--betas"
+        if release.betas is not None:
+            report.notes.append("--betas overrides betas.npy")
+    elif release.betas is not None:
+        betas = release.betas
+        betas_source = f"betas.npy ({'per frame' if betas.ndim == 2 else 'one shape'})"
+    has_params = all(n in release.arrays for n in SMPLX_ARRAYS)
+    if options.smplx_model is None and has_params and release.has_joints:
+        report.notes.append("human_joints.npy and the SMPL-X parameters are both present: pass --smplx-model "
+                            "to check that they agree")
+    if options.smplx_model is not None and has_params:
+        smplx_path = resolve_smplx_path(options.smplx_model, options.gender)
+        model = SmplxJoints(smplx_path, betas)
+        rows = np.concatenate([np.arange(p.start, p.stop) for s in chosen for p in s.pieces] or [np.zeros(0, int)])
+        if release.has_joints and len(rows):
+            rows = rows[np.unique(np.linspace(0, len(rows) - 1, min(FIT_ROWS, len(rows))).astype(np.int64))]
+            report.facts["smplx_fit"] = smplx_fit(release.arrays, rows, model)
+        smplx = model if need_smplx else None
+    return smplx, smplx_path, betas, betas_source
 
 
 def _choose_segments(release: Release, segments: list, options: TrumansOptions, report: ImportReport):
