@@ -328,3 +328,17 @@ def test_a_video_written_after_jax_started_warns_of_no_fork(tmp_path):
                 video.append(np.zeros((16, 16, 3), np.uint8))
     assert [str(w.message) for w in caught if "fork" in str(w.message)] == []
     assert (tmp_path / "v.mp4").stat().st_size > 0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["generate", "--workdir", "W", "--text", "walk", "--out", "O", "--out-fps", "1e9"],
+     "--out-fps must be a number in (0, 1000], got 1000000000.0"),
+    (["generate", "--workdir", "W", "--text", "walk", "--out", "O", "--out-fps", "0"],
+     "--out-fps must be a number in (0, 1000], got 0.0"),
+    (["tokenize", "--workdir", "W", "--batch", "0"], "--batch must be a positive integer, got 0"),
+])
+def test_absurd_command_line_numbers_are_one_line_errors(argv, message, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # W and O do not exist: the check comes before anything is read
+    assert main(argv) == 2
+    assert _one_line_error(capsys, argv[0]).endswith(message)
+    assert os.listdir(tmp_path) == []

@@ -11,6 +11,7 @@ from scemos_jax.errors import ScemosError
 
 NAME = "generate"
 HELP = "generate a scene-aware motion from text (writes .npz, .bvh and .mp4)"
+MAX_OUT_FPS = 1000.0  # beyond this the resampled outputs only fill memory and disk
 
 
 def _start(text: str | None):
@@ -75,8 +76,8 @@ def run(args) -> int:
 
     if args.frames < 1:
         raise ScemosError(f"--frames must be positive, got {args.frames}")
-    if not args.out_fps > 0:
-        raise ScemosError(f"--out-fps must be positive, got {args.out_fps}")
+    if not 0 < args.out_fps <= MAX_OUT_FPS:
+        raise ScemosError(f"--out-fps must be a number in (0, {MAX_OUT_FPS:g}], got {args.out_fps}")
     if any(not t.strip() for t in args.text):
         raise ScemosError("--text must not be empty")
     models = load_models(args.workdir)

@@ -14,7 +14,10 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from scemos_jax.data.tokenizer_run import tokenize_workdir
+    from scemos_jax.errors import ScemosError
 
+    if args.batch < 1:
+        raise ScemosError(f"--batch must be a positive integer, got {args.batch}")
     out, built = tokenize_workdir(args.workdir, getattr(args, "config_overrides", []), args.batch,
                                   progress=not args.no_progress)
     print(f"tokens {'written to' if built else 'up to date in'} {out}")
