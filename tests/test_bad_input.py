@@ -342,3 +342,43 @@ def test_absurd_command_line_numbers_are_one_line_errors(argv, message, tmp_path
     assert main(argv) == 2
     assert _one_line_error(capsys, argv[0]).endswith(message)
     assert os.listdir(tmp_path) == []
+
+
+def _stub_generation(monkeypatch, tmp_path):
+    """`scemos generate` with the models, the generation and the writers stubbed: what reaches them."""
+    import types
+
+    import scemos_jax.generate as generation
+    import scemos_jax.generate.outputs as outputs
+
+    calls = {}
+    models = types.SimpleNamespace(workdir=str(tmp_path / "W"), ceiling_cut=2.0)
+    monkeypatch.setattr(generation, "load_models", lambda workdir: models)
+
+    def fake_generate(models, scenes, texts, starts, yaws, **kw):
+        calls["starts"] = starts
+        return [types.SimpleNamespace(texts=texts[0], timing={}, scene_id=None)]
+
+    monkeypatch.setattr(generation, "generate", fake_generate)
+    monkeypatch.setattr(outputs, "write_outputs", lambda *a, **k: dict(frames=1, npz="x.npz", bvh="x.bvh", mp4=None,
+                                                                       bvh_fit_error_mm=0.0))
+    room = str(tmp_path / "room.obj")
+    _box_mesh().export(room)
+    return calls, ["generate", "--workdir", models.workdir, "--scene-mesh", room, "--text", "walk", "--no-video"]
+
+
+def test_generate_says_where_a_blocked_start_moved_to(tmp_path, monkeypatch, capsys):
+    calls, argv = _stub_generation(monkeypatch, tmp_path)
+    assert main(argv + ["--start", "10,10", "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "scemos generate: --start 10,10 is outside the room" in err and "nearest free spot" in err, err
+    [start] = calls["starts"]
+    assert 0 < start[0] < 5 and 0 < start[1] < 4  # inside the 5 m x 4 m room
+
+
+def test_generate_refuses_an_out_that_is_a_file_before_generating(tmp_path, monkeypatch, capsys):
+    calls, argv = _stub_generation(monkeypatch, tmp_path)
+    (tmp_path / "taken").write_text("mine")
+    assert main(argv + ["--out", str(tmp_path / "taken")]) == 2
+    assert str(tmp_path / "taken") in _one_line_error(capsys, "generate")
+    assert calls == {} and (tmp_path / "taken").read_text() == "mine"

@@ -17,12 +17,14 @@ def run(args) -> int:
 
     from scemos_jax import configs
     from scemos_jax.evaluate.runner import evaluate_workdir
+    from scemos_jax.io_utils import check_writable
 
     workdir = pathlib.Path(args.workdir)
     config = configs.config_from_workdir(workdir)  # the pipeline config W remembers
     configs.apply_overrides(config, getattr(args, "config_overrides", []))
     if "evaluate" not in config:
         raise configs.ScemosError(f"{workdir}/config.json is not a pipeline config (run `scemos pipeline` first)")
+    check_writable(pathlib.Path(args.out).parent if args.out else workdir)  # not after every case is scored
     report = evaluate_workdir(workdir, config, out=args.out, progress=not args.no_progress)
     out = args.out or str(workdir / "report.json")
     print(f"report written to {out} ({report['manifest']['num_cases']} cases)")

@@ -8,6 +8,7 @@ import os
 import sys
 
 from scemos_jax.errors import ScemosError
+from scemos_jax.io_utils import check_writable
 
 NAME = "generate"
 HELP = "generate a scene-aware motion from text (writes .npz, .bvh and .mp4)"
@@ -82,6 +83,7 @@ def run(args) -> int:
         raise ScemosError("--text must not be empty")
     models = load_models(args.workdir)
     scene, scene_id = _scene(args, models)
+    check_writable(args.out)  # not after the whole generation
     start = _start(args.start)
     if start is not None:  # a body must fit there: not outside the room, in a wall or in the sofa
         from scemos_jax.generate.start import place_start
