@@ -71,6 +71,7 @@ def get_config(arg=None):
 
     c.tokenizer = _single("vqvae", model_variant)
     c.planner = _single("planner", model_variant)
+    c.encoders.bev_view = c.planner.encoders.bev_view  # the planner variant's: "overhead" except for paper
     c.refiner = _single("refiner", model_variant)
     c.evaluator = _single("evaluator", model_variant)
     # The planner predicts the tokenizer's codes: one codebook size for both.
@@ -85,11 +86,13 @@ def get_config(arg=None):
     c.generate.batch = 8  # scenes per generation call
 
     c.evaluate = ml_collections.ConfigDict()
-    c.evaluate.max_cases = 64  # manifest cases drawn from the test split (all when fewer)
+    c.evaluate.max_cases = 64  # manifest cases from the test split: every target case first, then in-place ones
     c.evaluate.max_frames = 240  # model frames per case at most (the annotation's length otherwise);
     # long enough that "walk to the sofa and sit down" reaches the sitting part (those spans run 10–20 s)
     c.evaluate.min_frames = 16
     c.evaluate.seed = 0
+    c.evaluate.seeds = 3  # paired sampling seeds per case for the sampled rows (the strata's intervals)
+    c.evaluate.teacher_forced = True  # the "teacher-forced GT tokens" row: the decoder and refiner's ceiling
     c.evaluate.shuffled_bev = True  # the "SceMoS, BEV shuffled across cases" row
     c.evaluate.without_refiner = True  # the "SceMoS without refiner" row (same samples, decoded root kept)
     c.evaluate.voxel = 0.02  # metres: the penetration grid (TRUMANS ships 2 cm voxels)
@@ -106,7 +109,7 @@ def get_config(arg=None):
         # A minute or two here: the tiny single-model configs (20 steps each), few cases.
         c.evaluate.max_cases = 8
         c.evaluate.max_frames = 40
-        c.planner.data.bev_capture_stride = 30  # renders dominate `prepare`; one per second is plenty here
+        c.evaluate.seeds = 1
         c.generate.batch = 8
     elif variant == "demo":
         # Sized for `make demo` on a 2-core CPU (synth + every stage + samples < 15 min): tiny
@@ -118,7 +121,6 @@ def get_config(arg=None):
             block.model.code_dim = 32
             block.optimizer.lr = 5e-4
         c.planner.model.codebook_size = 64
-        c.planner.data.bev_capture_stride = 30  # one cached BEV per second of capture: renders dominate prepare
         _steps(c.planner, 400, batch=16)
         c.planner.model.width = 64
         c.planner.model.num_heads = 4
@@ -127,6 +129,7 @@ def get_config(arg=None):
         _steps(c.evaluator, 200, batch=16)
         c.evaluate.max_cases = 16
         c.evaluate.max_frames = 200
+        c.evaluate.seeds = 1  # the demo's 15 minutes: one seed, intervals over cases only
     elif variant == "synthetic":
         # The real run of issue 5 §5, sized to finish in about two hours on the 2-core CPU sandbox
         # (BENCHMARKS.md has the measured stage times): models between demo and paper widths, a few
@@ -140,8 +143,7 @@ def get_config(arg=None):
             block.optimizer.warmup_steps = 200
         c.planner.model.codebook_size = 256
         c.planner.model.width = 128
-        c.planner.data.bev_size = 64  # 12 cm pixels over an 8 m room: furniture and the marker show
-        c.planner.data.bev_capture_stride = 30
+        c.planner.data.bev_size = 64  # the overhead view: 12.5 cm pixels over 8 m x 8 m around the body
         c.planner.data.text_len = 16
         c.planner.model.bev_cnn_widths = (32, 64, 128, 128)
         c.planner.model.bev_cnn_dim = 128
@@ -150,5 +152,5 @@ def get_config(arg=None):
         for block in (c.refiner, c.evaluator):
             _steps(block, 1000, log_every=50, checkpoint_every=500, batch=32)
             block.optimizer.warmup_steps = 100
-        c.evaluate.max_cases = 64
+        c.evaluate.max_cases = 200  # every navigation / at-target case of `synth --scenes 100` (~165) fits
     return c

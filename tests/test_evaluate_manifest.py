@@ -6,9 +6,11 @@ import json
 
 import pytest
 
+from conftest import box_scene
 from pipeline_fixtures import write_long_dataset
 from scemos_jax.errors import DataError, ScemosError
-from scemos_jax.evaluate.manifest import VERSION, build_manifest, content_hash, manifest_for, read_manifest
+from scemos_jax.evaluate.cases import stratum
+from scemos_jax.evaluate.manifest import VERSION, _selection, build_manifest, content_hash, manifest_for, read_manifest
 
 
 @pytest.fixture(scope="session")
@@ -24,7 +26,9 @@ def test_manifest_cases_come_from_the_test_split(long_data):
     assert case["frames"] == 80 and case["frames"] % 4 == 0  # 200 frames at 20 fps = 100 at 10 fps, capped
     assert case["start"] == pytest.approx([4.5, 3.5], abs=0.02) and case["seed"] == 3
     assert set(case) == {"id", "scene", "sequence", "annotation", "start", "yaw", "instructions", "frames",
-                         "capture", "target", "action", "seed"}
+                         "capture", "target", "action", "seed", "stratum", "start_distance"}
+    assert case["stratum"] == "in place" and case["start_distance"] is None  # no target
+    assert m["counts"] == {"test": 1, "target": 0, "kept": 1, "target_kept": 0}
 
 
 def test_manifest_is_deterministic_and_hashed(long_data, tmp_path):
@@ -56,3 +60,36 @@ def test_tampered_or_newer_manifest_is_refused(long_data, tmp_path):
 def test_too_short_cases_are_left_out(long_data):
     with pytest.raises(DataError, match="no test annotation"):
         build_manifest(long_data, 10.0, 8, 80, min_frames=120, seed=0)
+
+
+class _Scene:
+    def __init__(self):
+        self.objects = {o.instance_id: o for o in box_scene()[1]}
+
+    def object(self, instance_id):
+        return self.objects[instance_id]
+
+
+def test_strata_by_the_distance_from_the_start_to_the_target_area():
+    scene = _Scene()  # the sofa's seat: x 0.6-2.4, z 3.05-3.55
+    def case(action, start, target=0):
+        return {"action": action, "start": start, "target": target}
+    assert stratum(scene, case("sit", [1.5, 1.0])) == ("navigation", pytest.approx(2.05))
+    assert stratum(scene, case("sit", [1.5, 2.5])) == ("at target", pytest.approx(0.55))
+    assert stratum(scene, case("sit", [1.5, 3.3])) == ("at target", 0.0)
+    assert stratum(scene, case("stand_up", [1.5, 3.3]))[0] == "in place"  # starts on the seat
+    assert stratum(scene, case("step_down", [0.8, 0.7], target=2))[0] == "in place"
+    assert stratum(scene, case("walk", [4.5, 0.5], target=None)) == ("in place", None)
+    # a walk to the table (no affordance): its bounding-box footprint x 3.2-4.2, z 1.5-2.3
+    assert stratum(scene, case("walk", [0.5, 1.9], target=1)) == ("navigation", pytest.approx(2.7))
+
+
+def test_selection_keeps_every_target_case_first():
+    cases = list(range(10))
+    targets = [1, 4, 7]
+    assert _selection(cases, targets, 20, 0) == list(range(10))  # all fit
+    kept = _selection(cases, targets, 5, 0)
+    assert len(kept) == 5 and set(targets) <= set(kept) and kept == sorted(kept)
+    assert _selection(cases, targets, 5, 0) == kept  # seeded
+    only = _selection(cases, targets, 2, 0)
+    assert len(only) == 2 and set(only) <= set(targets)  # too many targets: a subset of them alone

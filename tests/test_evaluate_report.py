@@ -14,7 +14,8 @@ from scemos_jax.data import open_dataset
 from scemos_jax.evaluate.embed import MotionEmbedder
 from scemos_jax.evaluate.manifest import build_manifest
 from scemos_jax.evaluate.report import write_report
-from scemos_jax.evaluate.runner import TABLE1_METRICS, SceneCache, ground_truth_motions, score_row
+from scemos_jax.evaluate.case_scores import stratified
+from scemos_jax.evaluate.runner import TABLE1_METRICS, SceneCache, ground_truth_motions, score_cases, score_row
 
 
 @pytest.fixture(scope="session")
@@ -29,31 +30,39 @@ def scored(tmp_path_factory):
     cases = cases * 4  # four copies: enough embeddings for the ground-truth halves
     gt = ground_truth_motions(ds, cases, 10.0)
     emb = embedder.embed(gt, 10.0)
-    row = score_row(gt, emb, embedder, cases, SceneCache(ds, 0.05), 10.0)
-    return base, row, emb
+    scores = score_cases(gt, cases, SceneCache(ds, 0.05), 10.0)
+    row = score_row(gt, scores, emb, embedder, 10.0)
+    return base, row, emb, scores, cases
 
 
 def test_row_has_exactly_the_metric_names(scored):
-    _, row, _ = scored
+    _, row, _, _, _ = scored
     assert set(row) == set(TABLE1_METRICS) | {"counts"}
     assert row["fid"] == pytest.approx(0.0, abs=1e-6)  # the set compared with itself
-    assert row["contact"] is None and row["goal_reach"] is None  # walking cases, no target
+    assert row["contact"] is None and row["goal_reach"] is None and row["on_target"] is None  # no target
+    # the straight walk through the table collides in some frames, not all
+    assert 0.0 < row["collision_share"] < 1.0
     # c_walk's straight line crosses the 0.75 m table of the fixture room: its legs go through it
     assert 0.0 < row["penetration_mean_cm"] < row["penetration_max_cm"] <= 75.0
     assert row["counts"]["cases"] == 4
 
 
 def test_report_files(scored):
-    base, row, _ = scored
+    base, row, _, scores, cases = scored
+    strata = stratified({"ground truth": [scores]}, [c["stratum"] for c in cases], seed=0)
     report = {"dataset": {"name": "long", "source": "hand-made", "identity": "x", "root": "r", "split": "test"},
               "encoders": {"text": {"name": "minilm", "pretrained": True, "checkpoint": ""},
                            "bev": {"name": "cnn", "pretrained": False, "checkpoint": ""}},
-              "seeds": {"config": 0, "evaluate": 0, "cases": [0]}, "commit": None,
+              "seeds": {"config": 0, "evaluate": 0, "cases": [0], "paired": 1}, "commit": None,
               "manifest": {"version": 1, "hash": "ab" * 32, "num_cases": 4}, "fps": 10.0,
-              "table1": {"ground truth": row}, "table2": {"tok": {"mpjpe_mm": 1.0, "mpjve_mm": 2.0,
+              "table1": {"ground truth": row}, "strata": strata, "paired": {}, "table2": {"tok": {"mpjpe_mm": 1.0, "mpjve_mm": 2.0,
                                                                   "penetration_mean_cm": 0.0, "penetration_max_cm": 0.0}},
               "notes": ["a note"]}
     write_report(report, base / "report.json")
     assert json.loads((base / "report.json").read_text())["table1"]["ground truth"]["pfc"] == row["pfc"]
     md = (base / "report.md").read_text()
     assert "| ground truth |" in md and "| tok | 1 | 2 |" in md and "a note" in md
+    assert "### in place (4 cases)" in md and "### navigation (0 cases)" in md
+    share = strata["in place"]["rows"]["ground truth"]["collision_share"]
+    assert share["value"] == pytest.approx(row["collision_share"]) and share["low"] <= share["value"] <= share["high"]
+    assert f"| ground truth | 1 | – | – | – | {share['value']:.3g} [" in md  # value [low, high]

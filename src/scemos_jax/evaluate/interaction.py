@@ -7,6 +7,9 @@ they apply alike to generated and ground-truth motion:
   0.35 m and the head within 0.35 m of the pelvis height (torso near horizontal); `step_up` — both
   ankles above h (the soles on the step). Other actions have no posture.
 - an interaction frame: the posture holds and the pelvis moves slower than 0.3 m/s horizontally.
+
+The strict `on_target` rule (metrics.on_target_ok) adds: over an affordance rectangle, the trunk's
+tilt, standing (legs extended) and both ankles on a step top, each for one pose.
 """
 
 from __future__ import annotations
@@ -72,3 +75,38 @@ def body_object_clearance(joints: np.ndarray, obj: trimesh.Trimesh, samples_per_
     t, p = pts.shape[:2]
     _, dist, _ = trimesh.proximity.closest_point(obj, pts.reshape(-1, 3))
     return (np.asarray(dist).reshape(t, p) - radii[None]).min(axis=1)
+
+
+# --- the strict on-target rules (metrics.on_target_ok) -------------------------------------------
+
+ON_SEAT_ABOVE = 0.3      # m: seated on the seat, h <= pelvis y <= h + 0.3
+LYING_TRUNK_DEG = 30.0   # deg: lying, the trunk (pelvis -> neck) within this of horizontal
+STANDING_PELVIS = 0.6    # m of pelvis above the lower ankle: seated ~0.45, standing >= 0.7
+NECK = 12
+
+
+def over_area(xz: np.ndarray, spec: dict) -> np.ndarray:
+    """(…,) bool: points xz (…, 2) over the spec's rectangle (centre, size, yaw)."""
+    return rectangle_distance(xz, spec["center"], spec["size"], float(spec["yaw"])) <= 0.0
+
+
+def trunk_tilt_deg(pose: np.ndarray) -> float:
+    """Angle in degrees between the trunk (pelvis -> neck) of one pose (22, 3) and the horizontal."""
+    v = pose[NECK] - pose[PELVIS]
+    return float(np.degrees(np.arctan2(abs(v[1]), np.hypot(v[0], v[2]))))
+
+
+def standing(pose: np.ndarray) -> bool:
+    """The pelvis of one pose (22, 3) at least 0.6 m above its lower ankle (legs extended)."""
+    return bool(pose[PELVIS, 1] - pose[list(ANKLES), 1].min() >= STANDING_PELVIS)
+
+
+def on_step(pose: np.ndarray, spec: dict) -> bool:
+    """Both ankles of one pose over the step's top rectangle and above its surface."""
+    ankles = pose[list(ANKLES)]
+    return bool(over_area(ankles[:, [0, 2]], spec).all() and (ankles[:, 1] > float(spec["height"])).all())
+
+
+def touches(pose: np.ndarray, obj: trimesh.Trimesh, distance: float) -> bool:
+    """The capsule body of one pose within `distance` m of the object's surface."""
+    return bool(body_object_clearance(pose[None], obj)[0] <= distance)

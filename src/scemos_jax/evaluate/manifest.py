@@ -1,9 +1,12 @@
 """The evaluation manifest (DESIGN §7): the cases every method is run on, built once from the test split.
 
 W/manifest.json = {"format": "scemos-eval-manifest", "version": 1, "dataset": <dataset identity>,
-"split": "test", "fps": model fps, "params": {max_cases, max_frames, min_frames, seed}, "cases":
-[...], "hash": SHA-256 of the canonical JSON of everything else}. A case, one per test
-annotation (a random, seeded subset when there are more than max_cases, kept in dataset order):
+"split": "test", "fps": model fps, "params": {max_cases, max_frames, min_frames, seed}, "counts":
+{test: eligible test annotations, target: those in the navigation or at-target strata, kept: cases,
+target_kept}, "cases": [...], "hash": SHA-256 of the canonical JSON of everything else}. A case,
+one per test annotation, kept in dataset order. When there are more than max_cases, every
+navigation and at-target case is kept first (a seeded subset of them only when they alone exceed
+max_cases), and a seeded subset of the in-place cases fills the rest:
 
     id            "<sequence id>:<annotation index>"
     scene, sequence, annotation
@@ -14,6 +17,9 @@ annotation (a random, seeded subset when there are more than max_cases, kept in 
                   at most max_frames (cases shorter than min_frames are left out)
     capture       [start, end) capture frames of the ground-truth motion (the reference row)
     target        instance id of the target object or null; action: the annotation's action
+    stratum       "navigation" (start > 1 m from the target area), "at target" (within 1 m) or
+                  "in place" (no target, or stand_up / get_up / step_down): evaluate/cases.py
+    start_distance  metres from the start to the target area, or null without a target
     seed          per-case sampling seed (params.seed + case index)
 """
 
@@ -30,7 +36,7 @@ from scemos_jax.configs import atomic_write_text
 from scemos_jax.errors import DataError, ScemosError
 
 FORMAT = "scemos-eval-manifest"
-VERSION = 1
+VERSION = 2
 FRAMES_PER_TOKEN = 4
 
 
@@ -43,6 +49,7 @@ def build_manifest(root: str, fps: float, max_cases: int, max_frames: int, min_f
     """The manifest of dataset `root` (deterministic: same dataset and params -> same bytes)."""
     from scemos_jax.data import open_dataset
     from scemos_jax.data.cache import dataset_identity
+    from scemos_jax.evaluate.cases import stratum
     from scemos_jax.motion.heading import body_heading
 
     ds = open_dataset(root)
@@ -61,19 +68,34 @@ def build_manifest(root: str, fps: float, max_cases: int, max_frames: int, min_f
                           "start": [round(float(joints[a.start, 0, 0]), 6), round(float(joints[a.start, 0, 2]), 6)],
                           "yaw": round(float(yaw[a.start]), 6), "instructions": [a.text], "frames": frames,
                           "capture": [int(a.start), int(a.end)], "target": a.target, "action": a.action})
+            name, distance = stratum(ds.scene(seq.scene_id), cases[-1])
+            cases[-1].update(stratum=name, start_distance=None if distance is None else round(distance, 6))
     if not cases:
         raise DataError(f"{root}: no test annotation is at least {min_frames} model frames long")
-    if len(cases) > int(max_cases):
-        keep = np.sort(np.random.default_rng(int(seed)).choice(len(cases), int(max_cases), replace=False))
-        cases = [cases[i] for i in keep]
+    targets = [i for i, c in enumerate(cases) if c["stratum"] != "in place"]
+    counts = {"test": len(cases), "target": len(targets)}
+    cases = [cases[i] for i in _selection(cases, targets, int(max_cases), int(seed))]
+    counts.update(kept=len(cases), target_kept=sum(c["stratum"] != "in place" for c in cases))
     for i, c in enumerate(cases):
         c["seed"] = int(seed) + i
     manifest = {"format": FORMAT, "version": VERSION, "dataset": dataset_identity(root), "split": "test",
                 "fps": float(fps), "params": {"max_cases": int(max_cases), "max_frames": int(max_frames),
                                               "min_frames": int(min_frames), "seed": int(seed)},
-                "cases": cases}
+                "counts": counts, "cases": cases}
     manifest["hash"] = content_hash(manifest)
     return manifest
+
+
+def _selection(cases: list, targets: list[int], max_cases: int, seed: int) -> list[int]:
+    """Indices (sorted) of the kept cases: every target case first, then in-place ones (seeded)."""
+    if len(cases) <= max_cases:
+        return list(range(len(cases)))
+    rng = np.random.default_rng(seed)
+    if len(targets) >= max_cases:
+        return sorted(int(i) for i in rng.choice(targets, max_cases, replace=False))
+    chosen = set(targets)
+    rest = [i for i in range(len(cases)) if i not in chosen]
+    return sorted(targets + [int(i) for i in rng.choice(rest, max_cases - len(targets), replace=False)])
 
 
 def read_manifest(path) -> dict:

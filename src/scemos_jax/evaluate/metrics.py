@@ -235,3 +235,66 @@ def goal_reach(joints: Motions, cases: Sequence[Optional[dict]]) -> tuple[Option
             ok = ok and bool(posture_ok(last, case["action"], float(case["height"]))[0])
         reached += int(ok)
     return (reached / counted if counted else None), counted
+
+
+# --- strict on-target success and collisions (docs/metrics.md) ----------------------------------
+
+COLLISION_DEPTH = 0.05  # m: deeper than this (2.5 voxels, past soft seat and floor contact) collides
+
+
+def on_target_ok(joints: np.ndarray, spec: dict) -> bool:
+    """The strict on-target rule of one motion (T, 22, 3) for spec {"action", "height", "center",
+    "size", "yaw", "object"} (cases.on_target_spec), judged at the last frame (and the first for
+    the actions that leave a surface):
+
+    sit: pelvis over the seat rectangle, h <= pelvis y <= h + 0.3 m, the body touching the object;
+    lie: pelvis over the lie rectangle, trunk within 30 deg of horizontal, touching;
+    step_up: both ankles over the step top and above it;
+    stand_up / get_up: seated / lying on the surface at the first frame, standing at the last;
+    step_down: on the step at the first frame, neither ankle over its top at the last.
+    """
+    from scemos_jax.evaluate import interaction as it
+
+    j = np.asarray(joints, np.float64)
+    first, last = j[0], j[-1]
+    action, h = spec["action"], float(spec["height"])
+    if action == "sit":
+        return bool(it.over_area(last[PELVIS, [0, 2]], spec) and h <= last[PELVIS, 1] <= h + it.ON_SEAT_ABOVE
+                    and it.touches(last, spec["object"], CONTACT_DISTANCE))
+    if action == "lie":
+        return bool(it.over_area(last[PELVIS, [0, 2]], spec) and it.trunk_tilt_deg(last) <= it.LYING_TRUNK_DEG
+                    and it.touches(last, spec["object"], CONTACT_DISTANCE))
+    if action == "step_up":
+        return it.on_step(last, spec)
+    if action in ("stand_up", "get_up"):
+        before = "sit" if action == "stand_up" else "lie"
+        return bool(it.posture_ok(first[None], before, h)[0] and it.standing(last))
+    if action == "step_down":
+        return bool(it.on_step(first, spec) and not it.over_area(last[list(it.ANKLES)][:, [0, 2]], spec).any())
+    raise ValueError(f"no on-target rule for action {action!r}")
+
+
+def on_target(joints: Motions, specs: Sequence[Optional[dict]]) -> tuple[Optional[float], int]:
+    """(fraction, cases counted) of motions passing `on_target_ok`; specs None are not counted."""
+    results = [on_target_ok(seq, spec) for seq, spec in zip(_as_list(joints), specs) if spec is not None]
+    return (float(np.mean(results)) if results else None), len(results)
+
+
+def colliding_frames(joints: np.ndarray, sdf, depth: Optional[np.ndarray] = None) -> np.ndarray:
+    """(T,) bool: frames of one motion whose capsule body is more than 5 cm inside a solid (a wall,
+    furniture, the floor) or whose pelvis is outside the room (no solid under it, `sdf.outside`).
+    sdf: a scene_sdf.VoxelSDF; depth: the motion's per-frame penetration (m) when already known."""
+    from scemos_jax.body.capsules import penetration_depth
+
+    j = np.asarray(joints, np.float64)
+    if depth is None:
+        depth = penetration_depth(j, sdf)
+    return (np.asarray(depth) > COLLISION_DEPTH) | sdf.outside(j[:, PELVIS][:, [0, 2]])
+
+
+def collision_share(joints: Motions, sdfs: Sequence) -> float:
+    """Share of all frames of all motions that collide (`colliding_frames`), a fraction."""
+    flags = np.concatenate([colliding_frames(m, f) for m, f in zip(_as_list(joints), sdfs)])
+    if flags.size == 0:
+        raise ValueError("collision share needs at least one frame")
+    return float(flags.mean())

@@ -1,4 +1,5 @@
-"""Write the evaluation report: report.json (every number) and report.md (the two tables)."""
+"""Write the evaluation report: report.json (every number) and report.md (the tables: Table 1, the
+strata with their 95 % intervals, the paired difference, Table 2)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,11 @@ import pathlib
 from scemos_jax.configs import atomic_write_text
 
 TABLE1 = (("fid", "FID ↓"), ("diversity", "Div →"), ("pfc", "PFC ↓"), ("foot_skate", "Skate m/s ↓"),
-          ("contact", "Contact ↑"), ("goal_reach", "Goal ↑"), ("penetration_mean_cm", "Pen. mean cm ↓"),
-          ("penetration_max_cm", "Pen. max cm ↓"))
+          ("contact", "Contact ↑"), ("goal_reach", "Goal ↑"), ("on_target", "On target ↑"),
+          ("penetration_mean_cm", "Pen. mean cm ↓"), ("penetration_max_cm", "Pen. max cm ↓"),
+          ("collision_share", "Collision ↓"))
+STRATA_COLUMNS = (("goal_reach", "Goal ↑"), ("on_target", "On target ↑"), ("contact", "Contact ↑"),
+                  ("collision_share", "Collision ↓"), ("penetration_mean_cm", "Pen. mean cm ↓"))
 TABLE2 = (("mpjpe_mm", "MPJPE mm ↓"), ("mpjve_mm", "MPJVE mm ↓"), ("penetration_mean_cm", "Pen. mean cm ↓"),
           ("penetration_max_cm", "Pen. max cm ↓"), ("mpjpe_local_mm", "pelvis-rel. MPJPE mm ↓"),
           ("root_drift_mm", "root drift mm ↓"))
@@ -30,6 +34,38 @@ def _table(rows: dict, columns) -> list[str]:
     return lines
 
 
+def _interval(cell: dict) -> str:
+    """"value [low, high]" of an interval cell (intervals.py), "–" when there is nothing to measure."""
+    if cell.get("value") is None:
+        return "–"
+    if cell.get("low") is None:
+        return _fmt(cell["value"])
+    return f"{_fmt(cell['value'])} [{_fmt(cell['low'])}, {_fmt(cell['high'])}]"
+
+
+def _strata(report: dict) -> list[str]:
+    if not report.get("strata"):
+        return []
+    lines = ["## Scene use by stratum", "",
+             "Navigation: start > 1 m from the target area; at target: within 1 m; in place: no target, "
+             f"or stand_up / get_up / step_down. Sampled rows over {report['seeds'].get('paired', 1)} paired "
+             "seed(s); value [95 % bootstrap interval, cases resampled]. Definitions: docs/metrics.md."]
+    for name, stratum in report.get("strata", {}).items():
+        lines += ["", f"### {name} ({stratum['cases']} cases)", "",
+                  "| method | seeds | " + " | ".join(t for _, t in STRATA_COLUMNS) + " |",
+                  "|---|---|" + "---|" * len(STRATA_COLUMNS)]
+        for row, cells in stratum["rows"].items():
+            lines.append(f"| {row} | {cells['seeds']} | " + " | ".join(_interval(cells[k]) for k, _ in STRATA_COLUMNS)
+                         + " |")
+    for pair, by_stratum in report.get("paired", {}).items():
+        lines += ["", f"### Paired difference: {pair}", "",
+                  "| stratum | " + " | ".join(f"Δ {t[:-2]}" for _, t in STRATA_COLUMNS) + " |",
+                  "|---|" + "---|" * len(STRATA_COLUMNS)]
+        for name, cells in by_stratum.items():
+            lines.append(f"| {name} | " + " | ".join(_interval(cells[k]) for k, _ in STRATA_COLUMNS) + " |")
+    return lines + [""]
+
+
 def markdown(report: dict) -> str:
     enc = report["encoders"]
     lines = ["# Evaluation report", "",
@@ -42,7 +78,9 @@ def markdown(report: dict) -> str:
              "## Table 1: generation on the test split", ""]
     lines += _table(report["table1"], TABLE1)
     lines += ["", "The ground-truth row's FID is between its two halves (even / odd cases): the sampling noise "
-              "floor. Definitions: docs/metrics.md.", "", "## Table 2: tokenizer reconstruction (test split)", ""]
+              "floor. Sampled rows: the first seed. Definitions: docs/metrics.md.", ""]
+    lines += _strata(report)
+    lines += ["## Table 2: tokenizer reconstruction (test split)", ""]
     lines += _table(report["table2"], TABLE2)
     if report.get("notes"):
         lines += ["", "## Notes", ""] + [f"- {n}" for n in report["notes"]]

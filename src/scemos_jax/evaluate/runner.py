@@ -2,9 +2,13 @@
 
 Rows of Table 1: "SceMoS" (W's models, scene read online from the generated motion), "SceMoS
 without refiner" (the same samples with the decoded root velocities kept), "ground truth" (the
-test motion of each case: the reference row), "A1" (the scene-agnostic baseline, when
-W/baselines/a1 is trained) and "SceMoS, BEV shuffled" (each case planned with another case's BEV;
-only when `generate()` accepts `bev_scenes`). Table 2: reconstruction of each trained tokenizer.
+test motion of each case: the reference row), "teacher-forced GT tokens" (the decoder and refiner
+fed the tokenizer's codes of the test motion: their ceiling on the same cases), "A1" (the
+scene-agnostic baseline, when W/baselines/a1 is trained) and "SceMoS, BEV shuffled" (each case
+planned with another case's BEV). The sampled rows run `evaluate.seeds` times (paired seeds);
+Table 1 holds the first, the strata (navigation, at target, in place) all of them, with bootstrap
+intervals and the paired difference SceMoS − shuffled BEV. Table 2: reconstruction of each
+trained tokenizer.
 """
 
 from __future__ import annotations
@@ -16,22 +20,32 @@ from typing import Callable
 import numpy as np
 from tqdm import tqdm
 
-from scemos_jax.evaluate import metrics
-from scemos_jax.evaluate.cases import contact_spec, goal_spec
+from scemos_jax.evaluate import case_scores, metrics
+from scemos_jax.evaluate.cases import contact_spec, goal_spec, on_target_spec
 from scemos_jax.evaluate.manifest import manifest_for
 from scemos_jax.evaluate.report import write_report
 from scemos_jax.pipeline import layout
 from scemos_jax.scene.mitsuba_variant import select_variant
 
-TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reach",
-                  "penetration_mean_cm", "penetration_max_cm")
+TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reach", "on_target",
+                  "penetration_mean_cm", "penetration_max_cm", "collision_share")
+SCEMOS, SHUFFLED, TEACHER = "SceMoS", "SceMoS, BEV shuffled", "teacher-forced GT tokens"
 
 
 class SceneCache:
-    """Dataset scenes and their voxel SDFs, built once per scene id."""
+    """Dataset scenes, their voxel SDFs (once per scene id) and each case's metric inputs (once per
+    case id)."""
 
     def __init__(self, ds, voxel: float):
-        self.ds, self.voxel, self._sdf = ds, float(voxel), {}
+        self.ds, self.voxel, self._sdf, self._inputs = ds, float(voxel), {}, {}
+
+    def inputs(self, case: dict) -> dict:
+        """{"goal", "contact", "on_target"}: the case's specs (cases.py), each None when it has none."""
+        if case["id"] not in self._inputs:
+            scene = self.ds.scene(case["scene"])
+            self._inputs[case["id"]] = {"goal": goal_spec(scene, case), "contact": contact_spec(scene, case),
+                                        "on_target": on_target_spec(scene, case)}
+        return self._inputs[case["id"]]
 
     def sdf(self, scene_id: str):
         from scemos_jax.evaluate.scene_sdf import VoxelSDF
@@ -54,11 +68,34 @@ def ground_truth_motions(ds, cases: list, fps: float) -> list[np.ndarray]:
     return out
 
 
+def teacher_cases(ds, cases: list, store, fps: float, frames_per_token: int) -> tuple[list, list]:
+    """(cases, tokens): each case started at the ground-truth root and heading of its first whole
+    token, and the tokenizer's codes of its test motion from there (int32 (frames / 4,), the last
+    code repeated where the sequence's codes run out). store: the tokenizer's TokenStore."""
+    from scemos_jax.data.planner_samples import annotation_tokens
+    from scemos_jax.motion.heading import body_heading
+
+    out, tokens = [], []
+    for c in cases:
+        seq = ds.sequence(c["sequence"])
+        codes = store.sequence_codes(c["sequence"])
+        t0, _ = annotation_tokens(c["capture"][0], c["capture"][1], seq.fps, fps, frames_per_token, len(codes))
+        n = -(-int(c["frames"]) // frames_per_token)
+        take = np.asarray(codes[t0:t0 + n], np.int32)
+        tokens.append(np.concatenate([take, np.full(n - len(take), take[-1], np.int32)]))
+        joints = np.asarray(seq.joints, np.float64)
+        k = min(len(joints) - 1, int(round(t0 * frames_per_token * seq.fps / fps)))  # capture frame of token t0
+        out.append(dict(c, start=[float(joints[k, 0, 0]), float(joints[k, 0, 2])],
+                        yaw=float(np.asarray(body_heading(joints))[k])))
+    return out, tokens
+
+
 def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=None,
-                   unrefined: list | None = None) -> list[np.ndarray]:
+                   unrefined: list | None = None, teacher: list | None = None) -> list[np.ndarray]:
     """Generated world joints (T, 22, 3) per case, in batches of gen_cfg.batch; a batch's sampling
     seed is the seed of its first case, its frame budget the longest case's. `unrefined`, when a
-    list, receives the same motions before the refiner replaced their root velocities."""
+    list, receives the same motions before the refiner replaced their root velocities; `teacher`,
+    per case the tokens to decode instead of the planner's samples (teacher_cases)."""
     from scemos_jax.generate import generate
 
     batch = max(1, int(gen_cfg.get("batch", 8)))
@@ -74,6 +111,10 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
                       bev_every=int(gen_cfg.bev_every) or None)
         if bev_scenes is not None:
             kwargs["bev_scenes"] = [ds.scene(bev_scenes[b0 + i]) for i in range(len(group))]
+        if teacher is not None:
+            rows = teacher[b0:b0 + batch]
+            n = max(len(t) for t in rows)
+            kwargs["teacher_tokens"] = np.stack([np.pad(t, (0, n - len(t)), mode="edge") for t in rows])
         motions = generate(models, scenes, [c["instructions"] for c in group], **kwargs)
         out += [np.asarray(m.joints, np.float64)[:c["frames"]] for m, c in zip(motions, group)]
         if unrefined is not None:
@@ -83,23 +124,28 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
     return out
 
 
-def score_row(motions: list, reference_emb, embedder, cases: list, scenes: SceneCache, fps: float,
-              self_reference: bool = False) -> dict:
-    """Table 1 metrics of one method's motions (one per case)."""
+def score_cases(motions: list, cases: list, scenes: SceneCache, fps: float) -> list[dict]:
+    """The scene metrics of each motion (case_scores.score_case), one per case."""
+    return [case_scores.score_case(m, fps, scenes.inputs(c), scenes.sdf(c["scene"])) for m, c in zip(motions, cases)]
+
+
+def score_row(motions: list, scores: list, reference_emb, embedder, fps: float, self_reference: bool = False) -> dict:
+    """Table 1 metrics of one method's motions (one per case) and their score_cases."""
     emb = embedder.embed(motions, fps)
     if self_reference:  # the ground-truth row: FID between its two halves (the sampling noise floor)
         fid = metrics.fid(emb[0::2], emb[1::2]) if len(emb) >= 4 else None
     else:  # a Gaussian fit needs two samples on each side
         fid = metrics.fid(emb, reference_emb) if len(emb) >= 2 and len(reference_emb) >= 2 else None
     usable = [m for m in motions if len(m) >= 3]
-    pen_mean, pen_max = metrics.penetration_cm(motions, [scenes.sdf(c["scene"]) for c in cases])
-    contact, n_contact = metrics.contact(motions, fps, [contact_spec(scenes.ds.scene(c["scene"]), c) for c in cases])
-    goal, n_goal = metrics.goal_reach(motions, [goal_spec(scenes.ds.scene(c["scene"]), c) for c in cases])
+    scene, counts = case_scores.pooled(scores)
     return {"fid": fid, "diversity": metrics.diversity(emb, num_pairs=300, seed=0) if len(emb) >= 2 else None,
-            "pfc": metrics.pfc(usable, fps), "foot_skate": metrics.foot_skate(motions, fps),
-            "contact": contact, "goal_reach": goal, "penetration_mean_cm": pen_mean,
-            "penetration_max_cm": pen_max, "counts": {"cases": len(motions), "interaction_frames": n_contact,
-                                                     "goal_cases": n_goal}}
+            "pfc": metrics.pfc(usable, fps), "foot_skate": metrics.foot_skate(motions, fps), **scene,
+            "counts": {"cases": len(motions), **counts}}
+
+
+def seeded(cases: list, k: int) -> list:
+    """The cases of paired seed k: seed k of case i is its manifest seed + k · (number of cases)."""
+    return [dict(c, seed=int(c["seed"]) + k * len(cases)) for c in cases] if k else cases
 
 
 def git_commit() -> str | None:
@@ -109,13 +155,6 @@ def git_commit() -> str | None:
         return out.stdout.strip() or None if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
         return None
-
-
-def _accepts_bev_scenes() -> bool:
-    import inspect
-
-    from scemos_jax.generate import generate
-    return "bev_scenes" in inspect.signature(generate).parameters
 
 
 def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = True,
@@ -140,32 +179,54 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
     scenes = SceneCache(ds, float(ev.get("voxel", 0.02)))
     embedder = MotionEmbedder(w / layout.EVALUATOR, load_stats(w / layout.STATS))
     notes = []
+    runs = [seeded(cases, k) for k in range(max(1, int(ev.get("seeds", 1))))]  # paired seeds
+    per_case: dict[str, list[list[dict]]] = {}  # row -> [seed][case] scene scores
+    rows: dict[str, dict] = {}
+
+    def add_row(name: str, motions_per_seed: list, self_reference: bool = False) -> None:
+        per_case[name] = [score_cases(m, cases, scenes, fps) for m in motions_per_seed]
+        rows[name] = score_row(motions_per_seed[0], per_case[name][0], gt_emb, embedder, fps, self_reference)
 
     gt = ground_truth_motions(ds, cases, fps)
     gt_emb = embedder.embed(gt, fps)
-    rows = {"ground truth": score_row(gt, gt_emb, embedder, cases, scenes, fps, self_reference=True)}
+    add_row("ground truth", [gt], self_reference=True)
     models = load_models(w)
-    unrefined = []
-    rows["SceMoS"] = score_row(generate_cases(models, ds, cases, config.generate, progress, unrefined=unrefined),
-                               gt_emb, embedder, cases, scenes, fps)
+    sampled, unrefined = [], []
+    for run in runs:
+        unrefined.append([])
+        sampled.append(generate_cases(models, ds, run, config.generate, progress, unrefined=unrefined[-1]))
+    add_row(SCEMOS, sampled)
     if bool(ev.get("without_refiner", True)) and models.refiner is not None:
         # The same samples with the decoded root kept: what the refiner changes, and nothing else.
-        rows["SceMoS without refiner"] = score_row(unrefined, gt_emb, embedder, cases, scenes, fps)
+        add_row("SceMoS without refiner", unrefined)
+    if bool(ev.get("teacher_forced", True)):
+        from scemos_jax.data.tokens import TokenStore, tokens_dir
+
+        store = TokenStore(tokens_dir(str(w / layout.TOKENIZER)))
+        missing = sorted({c["sequence"] for c in cases} - set(store.by_id))
+        if missing:
+            notes.append(f"teacher-forced row not run: the tokenizer's tokens lack {len(missing)} test sequences")
+        else:  # deterministic (no sampling): one pass
+            t_cases, t_tokens = teacher_cases(ds, cases, store, fps, int(models.vqvae.frames_per_token))
+            add_row(TEACHER, [generate_cases(models, ds, t_cases, config.generate, progress, teacher=t_tokens)])
     if bool(ev.get("shuffled_bev", True)):
-        if _accepts_bev_scenes():
-            perm = np.random.default_rng(int(ev.seed)).permutation(len(cases))
-            perm = np.roll(np.arange(len(cases)), 1) if len(cases) > 1 and (perm == np.arange(len(cases))).any() else perm
-            bev = [cases[int(j)]["scene"] for j in perm]
-            rows["SceMoS, BEV shuffled"] = score_row(
-                generate_cases(models, ds, cases, config.generate, progress, bev_scenes=bev), gt_emb, embedder,
-                cases, scenes, fps)
-        else:
-            notes.append("SceMoS with shuffled BEV not run: scemos_jax.generate.generate() takes no bev_scenes")
+        perm = np.random.default_rng(int(ev.seed)).permutation(len(cases))
+        perm = np.roll(np.arange(len(cases)), 1) if len(cases) > 1 and (perm == np.arange(len(cases))).any() else perm
+        bev = [cases[int(j)]["scene"] for j in perm]
+        add_row(SHUFFLED, [generate_cases(models, ds, run, config.generate, progress, bev_scenes=bev) for run in runs])
     a1 = layout.baseline_dir(w)
     if (a1 / layout.PLANNER / "checkpoints").is_dir():
-        rows["A1 (scene-agnostic tokenizer)"] = score_row(
-            generate_cases(load_models(a1), ds, cases, config.generate, progress), gt_emb, embedder, cases,
-            scenes, fps)
+        a1_models = load_models(a1)
+        add_row("A1 (scene-agnostic tokenizer)",
+                [generate_cases(a1_models, ds, run, config.generate, progress) for run in runs])
+    notes.append("oracle-goal planner row not run: the planner takes no goal condition yet")
+    counts = manifest["counts"]
+    if counts["target_kept"] < counts["target"]:
+        notes.append(f"evaluate.max_cases={ev.max_cases} left out {counts['target'] - counts['target_kept']} of "
+                     f"{counts['target']} navigation / at-target cases")
+    strata = [c["stratum"] for c in cases]
+    paired = ({f"{SCEMOS} − {SHUFFLED}": case_scores.paired(per_case[SCEMOS], per_case[SHUFFLED], strata, int(ev.seed))}
+              if SHUFFLED in per_case else {})
 
     table2 = {}
     tok_cfg = blocks.model_config(config, "tokenizer", w)
@@ -181,11 +242,14 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
                               "pretrained": True},
                      "bev": {"name": str(config.encoders.bev), "checkpoint": str(config.encoders.bev_checkpoint),
                              "pretrained": str(config.encoders.bev) != "cnn"}},
-        "seeds": {"config": int(config.seed), "evaluate": int(ev.seed), "cases": [c["seed"] for c in cases]},
+        "seeds": {"config": int(config.seed), "evaluate": int(ev.seed), "cases": [c["seed"] for c in cases],
+                  "paired": len(runs)},
         "commit": git_commit(),
         "mitsuba_variant": select_variant(None),  # what rendered the BEVs (the same pixels on every variant)
-        "manifest": {"version": manifest["version"], "hash": manifest["hash"], "num_cases": len(cases)},
-        "fps": fps, "table1": rows, "table2": table2, "notes": notes,
+        "manifest": {"version": manifest["version"], "hash": manifest["hash"], "num_cases": len(cases),
+                     "counts": counts},
+        "fps": fps, "table1": rows, "strata": case_scores.stratified(per_case, strata, int(ev.seed)),
+        "paired": paired, "table2": table2, "notes": notes,
     }
     write_report(report, pathlib.Path(out) if out else w / layout.REPORT_JSON)
     return report

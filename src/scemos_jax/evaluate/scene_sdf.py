@@ -5,6 +5,9 @@ margin) and heights y ∈ [y_min, y_max]; a centre is solid by the crossing-coun
 `scene.occupancy` (vertical rays through every surface, clamped winding, touching parts on separate
 layers), so every solid of the scene counts — furniture, walls, the floor slab below y = 0.
 
+Outside the room: a column of the grid with no solid voxel at all has no floor under it (beyond
+the walls, in the margin), so a pelvis over it is outside the room.
+
 Distance: scipy's exact Euclidean distance transform in both directions. For a free voxel, d_out
 is the distance to the nearest solid voxel centre; for a solid one, d_in the distance to the
 nearest free centre. The surface is taken halfway between a solid and a free centre, so
@@ -84,12 +87,24 @@ class VoxelSDF:
             sampler.close()
         self.occupied = occ.reshape(nx, nz, ny).transpose(0, 2, 1)
         self.sdf = signed_distance(self.occupied, self.voxel)
+        self.grounded = self.occupied.any(axis=1)  # (nx, nz): a solid (floor, furniture, wall) in the column
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Signed distances (N,) metres of world points (N, 3)."""
         p = np.asarray(points, np.float64).reshape(-1, 3)
         idx = ((p - self.origin) / self.voxel).T
         return scipy.ndimage.map_coordinates(self.sdf, idx, order=1, mode="nearest").astype(np.float64)
+
+    def outside(self, xz: np.ndarray) -> np.ndarray:
+        """(N,) bool: points xz (N, 2) outside the room: no solid anywhere in their column (no floor
+        under them), or off the grid."""
+        xz = np.asarray(xz, np.float64).reshape(-1, 2)
+        idx = np.rint((xz - self.origin[[0, 2]]) / self.voxel).astype(np.int64)
+        shape = np.array(self.grounded.shape)
+        on_grid = ((idx >= 0) & (idx < shape)).all(axis=1)
+        out = np.ones(len(xz), bool)
+        out[on_grid] = ~self.grounded[idx[on_grid, 0], idx[on_grid, 1]]
+        return out
 
 
 def signed_distance(occupied: np.ndarray, voxel: float) -> np.ndarray:
