@@ -182,3 +182,75 @@ def test_paper_sized_planner_and_bev_cnn_run_at_batch_2():
     logits = jax.jit(model.apply)(variables, tokens, text, jnp.ones((B, 16), bool), images)
     assert logits.shape == (B, 24, 1025) and np.isfinite(np.asarray(logits)).all()
     assert 20e6 < n_all - n_cnn < 40e6 and 1e6 < n_cnn < 6e6
+
+
+def test_goal_head_loss_is_finite_and_falls(inputs):
+    model, variables, _ = built()
+    tokens, text, text_mask, bev = inputs
+    batch = {"tokens": tokens, "targets": tokens % K, "loss_mask": jnp.ones((B, L)), "text": text,
+             "text_mask": text_mask, "bev": bev, "goal": jnp.array([[0.5, 3.0, 6.0], [-1.5, 1.0, 2.0]])}
+    loss = functools.partial(planner_loss, model, p_drop_text=0.0, p_drop_bev=0.0, goal_weight=1.0)
+    opt = optax.adam(3e-3)
+
+    @jax.jit
+    def step(params, opt_state, rng):
+        (_, m), g = jax.value_and_grad(lambda p: loss({"params": p}, batch, rng, True), has_aux=True)(params)
+        updates, opt_state = opt.update(g, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, m
+
+    params, history = variables["params"], []
+    opt_state = opt.init(params)
+    for i in range(30):
+        params, opt_state, m = step(params, opt_state, jax.random.key(i))
+        history.append(float(m["goal_loss"]))
+    assert np.isfinite(history).all() and history[-1] < 0.2 * history[0], history
+    assert float(m["loss"]) > float(m["ce"])  # the goal term is part of the loss
+    # chance = the batch mean goal (-0.5, 2.0): each row is √2 m from it
+    np.testing.assert_allclose(float(m["goal_chance_m"]), np.hypot(1.0, 1.0), rtol=1e-5)
+    assert float(m["goal_err_m"]) < float(m["goal_chance_m"])
+
+
+def test_goal_loss_needs_the_goal_key(inputs):
+    model, variables, _ = built()
+    tokens, text, text_mask, bev = inputs
+    batch = {"tokens": tokens, "targets": tokens % K, "loss_mask": jnp.ones((B, L)), "text": text,
+             "text_mask": text_mask, "bev": bev}
+    with pytest.raises(ScemosError, match="goal"):
+        planner_loss(model, variables, batch, jax.random.key(0), False, goal_weight=0.5)
+
+
+def test_joint_drops_train_the_branch_guidance_subtracts():
+    from scemos_jax.models.losses import draw_condition_drops
+
+    drop_t, drop_b = (np.asarray(d) for d in draw_condition_drops(jax.random.key(0), 4000, 0.0, 0.0, 0.3))
+    assert (drop_t == drop_b).all() and 0.27 < drop_t.mean() < 0.33
+    drop_t, drop_b = (np.asarray(d) for d in draw_condition_drops(jax.random.key(1), 4000, 0.1, 0.1, 0.1))
+    both = (drop_t & drop_b).mean()
+    assert 0.08 < both < 0.13  # 0.1 + 0.9·0.01, against 0.01 for independent drops alone
+
+
+def test_oracle_goal_is_a_prefix_token_and_cached_decoding_still_matches(inputs):
+    tokens, text, text_mask, bev = inputs
+    model = MotionPlanner(**TINY, oracle_goal=True)
+    goal = jnp.array([[0.5, 3.0], [-1.5, 1.0]])
+    variables = numpy_variables(model, tokens, text, text_mask, bev, goal_xz=goal)
+    apply = jax.jit(model.apply)
+    drop_t, drop_b = jnp.array([False, True]), jnp.array([False, False])
+    full = np.asarray(apply(variables, tokens, text, text_mask, bev, drop_t, drop_b, goal_xz=goal))
+    cache = jax.jit(functools.partial(init_cache, model))(variables["params"], text, text_mask, bev, drop_t, drop_b,
+                                                          goal)
+    step = jax.jit(functools.partial(decode_step, model))
+    steps = []
+    for i in range(L):
+        logits, cache = step(variables["params"], tokens[:, i], cache)
+        steps.append(np.asarray(logits))
+    np.testing.assert_allclose(np.stack(steps, axis=1), full, rtol=1e-4, atol=1e-4)
+    moved = np.asarray(apply(variables, tokens, text, text_mask, bev, drop_t, drop_b, goal_xz=goal + 2.0))
+    assert np.abs(moved - full).max() > 1e-4  # the goal conditions the plan
+    # dropped with the BEV (the unconditional branch): the goal no longer matters
+    both = jnp.ones((B,), bool)
+    a = np.asarray(apply(variables, tokens, text, text_mask, bev, both, both, goal_xz=goal))
+    b = np.asarray(apply(variables, tokens, text, text_mask, bev, both, both, goal_xz=goal + 2.0))
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ScemosError, match="oracle_goal"):
+        model.apply(variables, tokens, text, text_mask, bev)

@@ -99,40 +99,75 @@ def vqvae_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.
     return loss, (metrics, codebook)
 
 
-def draw_condition_drops(rng: jax.Array, batch_size: int, p_drop_text: float,
-                         p_drop_bev: float) -> tuple[jax.Array, jax.Array]:
-    """Independent per-sample Bernoulli drops for classifier-free guidance training -> two (B,) bool."""
-    kt, kb = jax.random.split(rng)
-    return (jax.random.bernoulli(kt, p_drop_text, (batch_size,)),
-            jax.random.bernoulli(kb, p_drop_bev, (batch_size,)))
+def draw_condition_drops(rng: jax.Array, batch_size: int, p_drop_text: float, p_drop_bev: float,
+                         p_drop_both: float = 0.0) -> tuple[jax.Array, jax.Array]:
+    """Per-sample drops for classifier-free guidance training -> two (B,) bool: both conditions
+    together with p_drop_both (the branch guidance subtracts), else each independently."""
+    kt, kb, kj = jax.random.split(rng, 3)
+    both = jax.random.bernoulli(kj, p_drop_both, (batch_size,))
+    return (both | jax.random.bernoulli(kt, p_drop_text, (batch_size,)),
+            both | jax.random.bernoulli(kb, p_drop_bev, (batch_size,)))
+
+
+def goal_errors(pred: jax.Array, goal: jax.Array, weight: jax.Array, reference: jax.Array) -> dict:
+    """Mean body-frame position error (m) and length error (s) of `pred` (B, 3) against `goal` (B, 3)
+    over rows of `weight` (B,), and the same for the constant `reference` (3,) (the chance level)."""
+    denom = jnp.maximum(weight.sum(), 1.0)
+
+    def errors(p):
+        metres = jnp.linalg.norm(p[:, :2] - goal[:, :2], axis=-1)
+        return (metres * weight).sum() / denom, (jnp.abs(p[:, 2] - goal[:, 2]) * weight).sum() / denom
+
+    err_m, err_s = errors(pred)
+    chance_m, chance_s = errors(jnp.broadcast_to(reference, goal.shape))
+    return {"goal_err_m": err_m, "goal_chance_m": chance_m, "goal_err_s": err_s, "goal_chance_s": chance_s}
 
 
 def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
-                 p_drop_text: float = 0.1, p_drop_bev: float = 0.1) -> tuple[jax.Array, dict]:
-    """Cross-entropy over loss_mask, with accuracy. Condition drops: batch["drop_text"/"drop_bev"] if
-    present, else drawn with the given probabilities when training, else none. -> (loss, metrics)."""
+                 p_drop_text: float = 0.1, p_drop_bev: float = 0.1, p_drop_both: float = 0.0,
+                 goal_weight: float = 0.0) -> tuple[jax.Array, dict]:
+    """Cross-entropy over loss_mask, with accuracy, + goal_weight · smooth-L1 of the goal head against
+    batch["goal"] (B, 3) on rows that keep both conditions. Condition drops: batch["drop_text"/"drop_bev"]
+    if present, else drawn (draw_condition_drops) when training, else none. -> (loss, metrics); with a
+    "goal" key the metrics carry goal_errors against the batch's mean goal (a stand-in for chance)."""
     _require(batch, ("tokens", "targets", "loss_mask", "text", "text_mask"), "planner")
+    if goal_weight > 0:
+        _require(batch, ("goal",), "planner (loss.goal_weight > 0)")
     bev = batch["bev_image"] if model.bev_encoder == "cnn" else batch.get("bev")
     if bev is None:
         raise ScemosError(f"planner batch needs {'bev_image' if model.bev_encoder == 'cnn' else 'bev'}")
     b = batch["tokens"].shape[0]
     rng_drop, rng_dropout = jax.random.split(rng)
+    zeros = jnp.zeros((b,), bool)
     if "drop_text" in batch or "drop_bev" in batch:
-        zeros = jnp.zeros((b,), bool)
         drop_text, drop_bev = batch.get("drop_text", zeros), batch.get("drop_bev", zeros)
     elif train:
-        drop_text, drop_bev = draw_condition_drops(rng_drop, b, p_drop_text, p_drop_bev)
+        drop_text, drop_bev = draw_condition_drops(rng_drop, b, p_drop_text, p_drop_bev, p_drop_both)
     else:
-        drop_text = drop_bev = None
-    logits = model.apply(variables, batch["tokens"], batch["text"], batch["text_mask"], bev, drop_text,
-                         drop_bev, train=train, rngs={"dropout": rng_dropout} if train else None)
+        drop_text = drop_bev = zeros
+    goal = batch.get("goal")
+    goal_xz = goal[:, :2] if getattr(model, "oracle_goal", False) and goal is not None else None
+    logits, goal_pred = model.apply(variables, batch["tokens"], batch["text"], batch["text_mask"], bev, drop_text,
+                                    drop_bev, train=train, goal_xz=goal_xz, return_goal=True,
+                                    rngs={"dropout": rng_dropout} if train else None)
     mask = batch["loss_mask"].astype(jnp.float32)
     targets = jnp.where(mask > 0, batch["targets"], 0)  # PAD targets are out of the head's range
     ce = optax.softmax_cross_entropy_with_integer_labels(logits, targets)
     denom = jnp.maximum(mask.sum(), 1.0)
-    loss = (ce * mask).sum() / denom
+    ce_loss = (ce * mask).sum() / denom
     acc = ((jnp.argmax(logits, -1) == targets) * mask).sum() / denom
-    return loss, {"loss": loss, "accuracy": acc, "tokens": mask.sum()}
+    metrics = {"ce": ce_loss, "accuracy": acc, "tokens": mask.sum()}
+    loss = ce_loss
+    if goal is not None:
+        goal = goal.astype(jnp.float32)
+        keep = (~drop_text & ~drop_bev).astype(jnp.float32) * batch.get("weight", jnp.ones((b,), jnp.float32))
+        goal_loss = (smooth_l1(goal_pred - goal).mean(-1) * keep).sum() / jnp.maximum(keep.sum(), 1.0)
+        reference = (goal * keep[:, None]).sum(0) / jnp.maximum(keep.sum(), 1.0)
+        metrics.update(goal_loss=goal_loss, **goal_errors(goal_pred, goal, keep, reference))
+        if goal_weight > 0:
+            loss = loss + goal_weight * goal_loss
+    metrics["loss"] = loss
+    return loss, metrics
 
 
 def refiner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,

@@ -4,12 +4,18 @@ Vocabulary (input ids): codes 0..K−1, END = K, PAD = K+1, BOS = K+2 (so K+3 in
 predicts K+1 classes (codes and END). Sequences start at position 0 (BOS or context codes) and are
 right-padded with PAD; logits at position i predict the token after input i.
 
-Sequence = [text tokens (Lt) | BEV patches (49) | motion tokens (L)]. The prefix attends within
-itself (padded text entries masked out); motion token i attends to the whole valid prefix and to
-motion tokens <= i. Each motion token's input = token embedding + learned position embedding +
-Dense([text pooled over its mask ; BEV pooled]). Classifier-free guidance: `drop_text` / `drop_bev`
-(B,) bool replace a sample's projected text by one learned null token (mask [1, 0, ...]) and its
-BEV patches by 49 learned null patches.
+Sequence = [text tokens (Lt) | BEV patches (49) | (oracle goal, 1) | motion tokens (L)]. The prefix
+attends within itself (padded text entries masked out); motion token i attends to the whole valid
+prefix and to motion tokens <= i. Each motion token's input = token embedding + learned position
+embedding + Dense([text pooled over its mask ; BEV pooled]). Classifier-free guidance: `drop_text` /
+`drop_bev` (B,) bool replace a sample's projected text by one learned null token (mask [1, 0, ...])
+and its BEV patches (and the oracle goal) by learned null embeddings.
+
+Goal head: Dense over the prefix's last-layer outputs pooled over its valid entries -> (B, 3), where
+the span ends in the body frame of the chunk start (left, forward metres) and its remaining length
+(seconds); an auxiliary target that needs the scene (`return_goal=True`).
+Oracle goal (`oracle_goal=True`): the target's body-frame (left, forward) metres `goal_xz` (B, 2)
+enter as one extra prefix token, a reference planner that is told where to go.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from scemos_jax.errors import ScemosError
 from scemos_jax.models.attention import TransformerBlock
 
 BEV_ENCODERS = ("features", "cnn")
+GOAL_DIM = 3  # (left m, forward m, seconds) of the span end, body frame of the chunk start
 
 
 def special_ids(codebook_size: int) -> dict[str, int]:
@@ -69,6 +76,7 @@ class MotionPlanner(nn.Module):
     bev_encoder: str = "features"       # features: (B, 49, Db) input; cnn: (B, H, W, 3) images
     bev_cnn_widths: tuple[int, ...] = (32, 64, 128, 256, 256)
     bev_cnn_dim: int = 256
+    oracle_goal: bool = False           # the target's body-frame (x, z) as an extra prefix token
 
     def setup(self):
         if self.bev_encoder not in BEV_ENCODERS:
@@ -91,15 +99,23 @@ class MotionPlanner(nn.Module):
                        for _ in range(self.num_layers)]
         self.final_norm = nn.LayerNorm()
         self.head = nn.Dense(self.codebook_size + 1)
+        self.goal_head = nn.Dense(GOAL_DIM)
+        if self.oracle_goal:
+            self.goal_proj = nn.Dense(self.width)
+            self.null_goal = self.param("null_goal", init, (self.width,))
+            self.goal_segment = self.param("goal_segment", init, (self.width,))
         self.cursor = DecodeCursor()
 
     @property
     def ids(self) -> dict[str, int]:
         return special_ids(self.codebook_size)
 
-    def _conditions(self, text, text_mask, bev, drop_text, drop_bev):
+    def _conditions(self, text, text_mask, bev, drop_text, drop_bev, goal_xz=None):
         """-> prefix (B, P, C), prefix_valid (B, P) bool, pooled condition (B, C)."""
         b = text.shape[0]
+        if self.oracle_goal and (goal_xz is None or tuple(goal_xz.shape) != (b, 2)):
+            raise ScemosError(f"an oracle-goal planner (model.oracle_goal) needs goal_xz (B, 2) body-frame metres; "
+                              f"got {None if goal_xz is None else tuple(goal_xz.shape)}")
         if text.ndim != 3 or text_mask.shape != text.shape[:2]:
             raise ScemosError(f"text must be (B, Lt, Dt) with mask (B, Lt); got {text.shape}, {text_mask.shape}")
         feats = self.bev_cnn(bev) if self.bev_encoder == "cnn" else bev
@@ -117,8 +133,13 @@ class MotionPlanner(nn.Module):
         w = t_valid.astype(jnp.float32)[..., None]
         t_pool = (t * w).sum(1) / jnp.maximum(w.sum(1), 1.0)
         cond = self.cond_proj(jnp.concatenate([t_pool, v.mean(1)], axis=-1))
-        prefix = jnp.concatenate([t + self.segment_embed[0], v + self.bev_pos + self.segment_embed[1]], axis=1)
-        valid = jnp.concatenate([t_valid, jnp.ones(v.shape[:2], bool)], axis=1)
+        parts = [t + self.segment_embed[0], v + self.bev_pos + self.segment_embed[1]]
+        if self.oracle_goal:  # the goal is scene knowledge: it is dropped with the BEV
+            g = self.goal_proj(jnp.asarray(goal_xz, jnp.float32))
+            g = jnp.where(drop_bev[:, None], self.null_goal[None], g)
+            parts.append((g + self.goal_segment)[:, None])
+        prefix = jnp.concatenate(parts, axis=1)
+        valid = jnp.concatenate([t_valid, jnp.ones((b, prefix.shape[1] - lt), bool)], axis=1)
         return prefix, valid, cond
 
     def _embed(self, tokens: jax.Array, positions: jax.Array, cond: jax.Array) -> jax.Array:
@@ -126,11 +147,12 @@ class MotionPlanner(nn.Module):
 
     def __call__(self, tokens: jax.Array, text: jax.Array, text_mask: jax.Array, bev: jax.Array,
                  drop_text: jax.Array | None = None, drop_bev: jax.Array | None = None,
-                 train: bool = False) -> jax.Array:
-        """tokens (B, L) int32, text (B, Lt, Dt), text_mask (B, Lt), bev -> logits (B, L, K+1) float32."""
+                 train: bool = False, goal_xz: jax.Array | None = None, return_goal: bool = False):
+        """tokens (B, L) int32, text (B, Lt, Dt), text_mask (B, Lt), bev -> logits (B, L, K+1) float32,
+        and with return_goal the goal head's (B, 3) (left m, forward m, seconds) as a second output."""
         if tokens.ndim != 2 or tokens.shape[1] > self.max_len:
             raise ScemosError(f"tokens must be (B, L) with L <= max_len={self.max_len}; got {tuple(tokens.shape)}")
-        prefix, valid, cond = self._conditions(text, text_mask, bev, drop_text, drop_bev)
+        prefix, valid, cond = self._conditions(text, text_mask, bev, drop_text, drop_bev, goal_xz)
         b, p = valid.shape
         n = tokens.shape[1]
         x = jnp.concatenate([prefix, self._embed(tokens, jnp.arange(n), cond)], axis=1)
@@ -141,12 +163,17 @@ class MotionPlanner(nn.Module):
         mask = (structure[None] & key_ok)[:, None]
         for block in self.blocks:
             x = block(x, mask, train)
-        return self.head(self.final_norm(x[:, p:])).astype(jnp.float32)
+        h = self.final_norm(x)
+        logits = self.head(h[:, p:]).astype(jnp.float32)
+        w = valid.astype(jnp.float32)[..., None]
+        goal = self.goal_head((h[:, :p] * w).sum(1) / jnp.maximum(w.sum(1), 1.0)).astype(jnp.float32)
+        return (logits, goal) if return_goal else logits
 
     def init_cache(self, text: jax.Array, text_mask: jax.Array, bev: jax.Array,
-                   drop_text: jax.Array | None = None, drop_bev: jax.Array | None = None) -> None:
+                   drop_text: jax.Array | None = None, drop_bev: jax.Array | None = None,
+                   goal_xz: jax.Array | None = None) -> None:
         """Run the prefix once and fill the "cache" collection (apply with mutable=["cache"])."""
-        prefix, valid, cond = self._conditions(text, text_mask, bev, drop_text, drop_bev)
+        prefix, valid, cond = self._conditions(text, text_mask, bev, drop_text, drop_bev, goal_xz)
         b, p = valid.shape
         size = p + self.max_len
         self.cursor(cond, jnp.zeros((), jnp.int32),
@@ -171,9 +198,10 @@ class MotionPlanner(nn.Module):
 
 
 def init_cache(model: MotionPlanner, params: Any, text: jax.Array, text_mask: jax.Array, bev: jax.Array,
-               drop_text: jax.Array | None = None, drop_bev: jax.Array | None = None) -> Any:
+               drop_text: jax.Array | None = None, drop_bev: jax.Array | None = None,
+               goal_xz: jax.Array | None = None) -> Any:
     """The decoding cache (a pytree) after the condition prefix; pass it to `decode_step`."""
-    _, state = model.apply({"params": params}, text, text_mask, bev, drop_text, drop_bev,
+    _, state = model.apply({"params": params}, text, text_mask, bev, drop_text, drop_bev, goal_xz,
                            method=MotionPlanner.init_cache, mutable=["cache"])
     return state["cache"]
 

@@ -27,14 +27,15 @@ SCENE_KEYS = {"repr": "scene_repr", "fusion": "scene_fusion", "grid": "scene_gri
               "proj_dim": "scene_proj_dim", "cell_dim": "scene_cell_dim", "cell_patch": "scene_cell_patch",
               "voxel_widths": "scene_voxel_widths", "fusion_heads": "fusion_heads"}
 PLANNER_KEYS = {k: k for k in ("codebook_size", "width", "num_layers", "num_heads", "mlp_ratio", "dropout",
-                               "max_len", "num_bev_tokens", "bev_encoder", "bev_cnn_widths", "bev_cnn_dim")}
+                               "max_len", "num_bev_tokens", "bev_encoder", "bev_cnn_widths", "bev_cnn_dim",
+                               "oracle_goal")}
 REFINER_KEYS = {k: k for k in ("width", "num_stacks", "depth", "dilation_growth", "norm", "act", "causal",
                                "use_root_height")}
 EVALUATOR_KEYS = {k: k for k in ("input_dim", "width", "num_layers", "num_heads", "embed_dim", "dropout",
                                  "temperature", "learn_temperature")}
 LOSS_KEYS = {
     "vqvae": ("lambda_rec", "lambda_vel", "beta", "group_weights"),
-    "planner": ("p_drop_text", "p_drop_bev"),
+    "planner": ("p_drop_text", "p_drop_bev", "p_drop_both", "goal_weight"),
     "refiner": ("lambda_r", "lambda_v"),
     "evaluator": (),
 }
