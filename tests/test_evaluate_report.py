@@ -15,7 +15,8 @@ from scemos_jax.evaluate.embed import MotionEmbedder
 from scemos_jax.evaluate.manifest import build_manifest
 from scemos_jax.evaluate.report import write_report
 from scemos_jax.evaluate.case_scores import stratified
-from scemos_jax.evaluate.runner import TABLE1_METRICS, SceneCache, ground_truth_motions, score_cases, score_row
+from scemos_jax.evaluate.runner import (TABLE1_METRICS, SceneCache, ground_truth_motions, score_cases, score_row,
+                                       teacher_cases)
 
 
 @pytest.fixture(scope="session")
@@ -66,3 +67,27 @@ def test_report_files(scored):
     share = strata["in place"]["rows"]["ground truth"]["collision_share"]
     assert share["value"] == pytest.approx(row["collision_share"]) and share["low"] <= share["value"] <= share["high"]
     assert f"| ground truth | 1 | – | – | – | {share['value']:.3g} [" in md  # value [low, high]
+
+
+class _Codes:
+    """A TokenStore stand-in: sequence s's codes are 100, 101, ... (one per 4 model frames)."""
+
+    def __init__(self, ds, fps):
+        self.n = {s.id: len(s.joints) * fps // s.fps // 4 for s in ds.sequences()}
+
+    def sequence_codes(self, seq_id):
+        return np.arange(100, 100 + int(self.n[seq_id]), dtype=np.int32)
+
+
+def test_teacher_cases_start_at_the_first_whole_token(scored):
+    base, _, _, _, cases = scored
+    ds = open_dataset(str(base / "data"))
+    # c_walk: 200 capture frames at 20 fps = 25 tokens at 10 fps. From capture frame 50 (model frame
+    # 25) the first whole token is 6 (model frame 24 = capture frame 48); 80 frames = 20 tokens, of
+    # which the sequence holds 19 (6..24): the last code repeats.
+    case = dict(cases[0], capture=[50, 200], frames=80)
+    [moved], [tokens] = teacher_cases(ds, [case], _Codes(ds, 10), 10.0, 4)
+    np.testing.assert_array_equal(tokens, list(range(106, 125)) + [124])
+    joints = np.asarray(ds.sequence("c_walk").joints, np.float64)
+    assert moved["start"] == pytest.approx(joints[48, 0, [0, 2]].tolist())
+    assert moved["id"] == case["id"] and moved["frames"] == 80

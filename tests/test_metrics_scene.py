@@ -182,3 +182,20 @@ def test_collision_counts_walls_solids_and_outside_the_room(room_sdf):
 def test_outside_the_room_is_where_no_floor_is(room_sdf):
     xz = np.array([[0.05, 0.05], [4.95, 3.95], [-0.2, 2.0], [2.0, 4.3], [20.0, 0.0]])
     np.testing.assert_array_equal(room_sdf.outside(xz), [False, False, True, True, True])
+
+
+def test_case_scores_pool_to_the_table_metrics(scene_sdf):
+    from scemos_jax.evaluate.case_scores import pooled, score_case
+
+    mesh, sdf = scene_sdf
+    touch = {"action": "sit", "height": BOX_HI[1], "object": object_mesh(mesh, 0)}
+    goal = {k: v for k, v in _seat_spec(mesh).items() if k != "object"}
+    motions = [_sitting(), _sitting(x=3.0, z=3.0)]
+    scores = [score_case(m, 10.0, {"goal": goal, "contact": touch, "on_target": _seat_spec(mesh)}, sdf)
+              for m in motions]
+    row, counts = pooled(scores)
+    assert (row["contact"], counts["interaction_frames"]) == metrics.contact(motions, 10.0, [touch, touch])
+    assert row["goal_reach"] == metrics.goal_reach(motions, [goal, goal])[0] == 0.5
+    assert row["on_target"] == metrics.on_target(motions, [_seat_spec(mesh)] * 2)[0] == 0.5
+    assert row["penetration_mean_cm"] == pytest.approx(metrics.penetration_cm(motions, [sdf, sdf])[0])
+    assert row["collision_share"] == pytest.approx(metrics.collision_share(motions, [sdf, sdf]))

@@ -21,7 +21,6 @@ def score_case(joints: np.ndarray, fps: float, inputs: dict, sdf) -> dict:
     inputs: {"goal", "contact", "on_target"}: the case's goal_spec / contact_spec / on_target_spec
     (each None when the case has none); sdf: the scene's VoxelSDF."""
     from scemos_jax.body.capsules import penetration_depth
-    from scemos_jax.evaluate.interaction import body_object_clearance, interaction_frames
 
     j = np.asarray(joints, np.float64)
     depth = penetration_depth(j, sdf)
@@ -33,15 +32,11 @@ def score_case(joints: np.ndarray, fps: float, inputs: dict, sdf) -> dict:
     target = inputs["on_target"]
     out["on_target"] = (0, 0) if target is None else (int(metrics.on_target_ok(j, target)), 1)
     touch = inputs["contact"]
-    frames = (interaction_frames(j, fps, touch["action"], float(touch["height"])) if touch is not None
-              else np.zeros(len(j), bool))
-    touching = int((body_object_clearance(j[frames], touch["object"]) <= metrics.CONTACT_DISTANCE).sum()
-                   ) if frames.any() else 0
-    out["contact"] = (touching, int(frames.sum()))
+    out["contact"] = (0, 0) if touch is None else metrics.contact_counts(j, fps, touch)
     return out
 
 
-def pooled(scores: list[dict]) -> dict:
+def pooled(scores: list[dict]) -> tuple[dict, dict]:
     """Table 1's scene metrics of one row: each ratio over all motions, the max of the maxima, and
     the counts (interaction frames, cases with a target, cases with an on-target rule)."""
     row = {m: intervals.point([s[m][0] for s in scores], [s[m][1] for s in scores]) for m in RATIO_METRICS}

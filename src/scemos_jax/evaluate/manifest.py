@@ -110,7 +110,8 @@ def read_manifest(path) -> dict:
     if manifest.get("format") != FORMAT:
         raise DataError(f"{path}: not an evaluation manifest (format {manifest.get('format')!r})")
     if manifest.get("version") != VERSION:
-        raise DataError(f"{path}: manifest version {manifest.get('version')} (this code reads {VERSION})")
+        raise DataError(f"{path}: manifest version {manifest.get('version')} (this code reads {VERSION}); "
+                        "delete it to build a new one (results are then not comparable with the old)")
     if manifest.get("hash") != content_hash(manifest):
         raise DataError(f"{path}: manifest content does not match its hash (edited or corrupted)")
     return manifest

@@ -198,19 +198,23 @@ def contact(joints: Motions, fps: float, cases: Sequence[Optional[dict]]) -> tup
     `interaction.interaction_frames`; a frame touches when the capsule body comes within 5 cm of the
     object's surface. Pooled over all interaction frames of all motions; None when there are none.
     """
-    from scemos_jax.evaluate.interaction import body_object_clearance, interaction_frames
-
     touching, total = 0, 0
     for seq, case in zip(_as_list(joints), cases):
-        if case is None:
-            continue
-        frames = interaction_frames(seq, fps, case["action"], float(case["height"]))
-        if not frames.any():
-            continue
-        gap = body_object_clearance(seq[frames], case["object"])
-        touching += int((gap <= CONTACT_DISTANCE).sum())
-        total += int(frames.sum())
+        if case is not None:
+            k, n = contact_counts(seq, fps, case)
+            touching, total = touching + k, total + n
     return (touching / total if total else None), total
+
+
+def contact_counts(joints: np.ndarray, fps: float, case: dict) -> tuple[int, int]:
+    """(touching frames, interaction frames) of one motion (T, 22, 3) for a `contact` case dict."""
+    from scemos_jax.evaluate.interaction import body_object_clearance, interaction_frames
+
+    frames = interaction_frames(joints, fps, case["action"], float(case["height"]))
+    if not frames.any():
+        return 0, 0
+    gap = body_object_clearance(joints[frames], case["object"])
+    return int((gap <= CONTACT_DISTANCE).sum()), int(frames.sum())
 
 
 def goal_reach(joints: Motions, cases: Sequence[Optional[dict]]) -> tuple[Optional[float], int]:
