@@ -79,11 +79,11 @@ class _Codes:
         return np.arange(100, 100 + int(self.n[seq_id]), dtype=np.int32)
 
 
-def test_teacher_cases_start_at_the_first_whole_token(scored):
+def test_teacher_cases_start_where_the_token_of_the_first_frame_begins(scored):
     base, _, _, _, cases = scored
     ds = open_dataset(str(base / "data"))
     # c_walk: 200 capture frames at 20 fps = 25 tokens at 10 fps. From capture frame 50 (model frame
-    # 25) the first whole token is 6 (model frame 24 = capture frame 48); 80 frames = 20 tokens, of
+    # 25) the token holding it is 6 (model frame 24 = capture frame 48); 80 frames = 20 tokens, of
     # which the sequence holds 19 (6..24): the last code repeats.
     case = dict(cases[0], capture=[50, 200], frames=80)
     [moved], [tokens] = teacher_cases(ds, [case], _Codes(ds, 10), 10.0, 4)

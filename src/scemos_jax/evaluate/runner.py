@@ -69,8 +69,9 @@ def ground_truth_motions(ds, cases: list, fps: float) -> list[np.ndarray]:
 
 
 def teacher_cases(ds, cases: list, store, fps: float, frames_per_token: int) -> tuple[list, list]:
-    """(cases, tokens): each case started at the ground-truth root and heading of its first whole
-    token, and the tokenizer's codes of its test motion from there (int32 (frames / 4,), the last
+    """(cases, tokens): each case started at the ground-truth root and heading where the token
+    holding its first frame begins (≤ 3 model frames earlier), and the tokenizer's codes of its
+    test motion from there (int32 (frames / 4,), the last
     code repeated where the sequence's codes run out). store: the tokenizer's TokenStore."""
     from scemos_jax.data.planner_samples import annotation_tokens
     from scemos_jax.motion.heading import body_heading
