@@ -405,8 +405,8 @@ def _problems_of(root: str, model_fps: Optional[float], stamp: tuple) -> tuple[P
     from scemos_jax.data.reader import open_dataset
     from scemos_jax.data.windows import model_frame_count
 
-    rel = os.path.join(root, "motions", "sequences.json")
-    return tuple(Problem(rel, f"sequence {s.id!r}: {s.length} frames at {s.fps:g} fps give fewer than "
+    index = os.path.join(root, "motions", "sequences.json")
+    return tuple(Problem(index, f"sequence {s.id!r}: {s.length} frames at {s.fps:g} fps give fewer than "
                               f"{MIN_SEQUENCE_FRAMES} frames at the model rate of {model_fps:g} fps")
                  for s in open_dataset(root).sequences()
                  if model_frame_count(s.length, s.fps, model_fps) < MIN_SEQUENCE_FRAMES)
