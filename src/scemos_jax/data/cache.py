@@ -192,7 +192,7 @@ def prepare_command(config) -> str:
     from scemos_jax import configs
 
     task, variant = str(config.get("task", "")), str(config.get("variant", "paper"))
-    spec = os.path.join("experiments", f"{task}.py") + f":{variant}"
+    spec = f"{task}:{variant}"  # a shipped config by name: the command works from any folder
     words = ["scemos", "prepare", "--config", spec]
     overrides = {"data.root": str(config.data.root)}
     try:
@@ -204,7 +204,7 @@ def prepare_command(config) -> str:
                     value = value[name]
                 overrides[key] = value if not isinstance(value, bool) else str(value).lower()
     except ScemosError:
-        pass  # the experiments folder is not beside us: the spec above is still the right shape
+        pass  # an unknown task or variant: the spec above is still the right shape
     words += [f"--config.{k}={v}" for k, v in overrides.items()]
     return " ".join(shlex.quote(w) for w in words)
 
