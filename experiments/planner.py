@@ -37,9 +37,18 @@ def get_config(arg=None):
     m.num_bev_tokens = 49  # 7x7
     m.bev_cnn_widths = (32, 64, 128, 256, 256)
     m.bev_cnn_dim = 256
+    m.oracle_goal = False  # True: the target's body-frame (x, z) is an extra condition (a reference row)
     m.loss = type(c)()
     m.loss.p_drop_text = 0.1  # classifier-free guidance: each condition dropped in training
     m.loss.p_drop_bev = 0.1
+    m.loss.p_drop_both = 0.0  # both dropped together: the branch that guidance subtracts
+    m.loss.goal_weight = 0.0  # auxiliary goal head (where the span ends, how long it lasts)
+    # Training draws of the planner rows (data/pipeline.py): chunk starts inside annotations, rows
+    # started from BOS (context dropped), navigation spans oversampled.
+    c.data.planner = type(c)()
+    c.data.planner.p_inner_start = 0.0
+    c.data.planner.p_bos = 0.0
+    c.data.planner.nav_weight = 1.0
     c.sampling = type(c)()
     c.sampling.guidance_scale = 2.5
     c.sampling.temperature = 1.0
@@ -77,4 +86,11 @@ def get_config(arg=None):
         c.data.text_len = 8
         c.data.bev_size = 32
         c.encoders.bev_dim = 16
+    if variant in ("synthetic", "tiny"):
+        # supervision that needs the scene (docs/decisions.md); the paper configs keep its recipe
+        m.loss.p_drop_both = 0.1
+        m.loss.goal_weight = 0.1
+        c.data.planner.p_inner_start = 0.5
+        c.data.planner.p_bos = 0.15
+        c.data.planner.nav_weight = 3.0
     return c

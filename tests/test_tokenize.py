@@ -109,3 +109,57 @@ def test_missing_tokens_name_the_tokenize_command(tokenized, tmp_path):
     refiner = tiny_config("refiner", root, f"--config.tokenizer_workdir={workdir}")
     with pytest.raises(ScemosError, match=f"run: scemos tokenize --workdir {workdir}"):
         pipeline.make_source(refiner, "refiner", "train")
+
+
+def test_planner_training_draws_goals_and_resume(tokenized):
+    """Inner chunk starts keep the true preceding tokens, some rows start from BOS, every row's goal is
+    where its annotation ends (a_long walks straight), and the drawn stream is seeded and resumable."""
+    from scemos_jax.data.planner_samples import Span, draw_chunk, special_ids
+
+    root, _, workdir, _ = tokenized
+    config = tiny_config("planner", root, f"--config.tokenizer_workdir={workdir}",
+                         "--config.data.planner.p_inner_start=1.0", "--config.data.planner.p_bos=0.3")
+    config.data.bev_capture_stride = 150
+    prepare(config, workers=1, progress=False, log=lambda _: None)
+    records, loader = pipeline.make_source(config, "planner", "train")
+    motion = cache.MotionCache(cache.part_dir(config, "motion"))
+    codes = TokenStore(tokens_dir(workdir)).sequence_codes("a_long")
+    bos = special_ids(32)["bos"]
+    i = next(k for k, r in enumerate(records) if motion.sequences[int(r[0])]["id"] == "a_long" and r[1] == 12)
+    seen_bos = seen_context = 0
+    starts = set()
+    for draw in range(40):
+        row = loader.draw(i, np.random.default_rng(draw))
+        # the same draws by hand: a start inside the annotation's tokens [12, 28), then BOS or not
+        rng = np.random.default_rng(draw)
+        chunk = draw_chunk(Span(12, 28, True), 12, 28, 20, 1.0, rng)
+        starts.add(chunk.start)
+        first = int(np.flatnonzero(row["loss_mask"])[0])  # the input before the first target
+        assert row["targets"][first:first + chunk.end - chunk.start].tolist() == codes[chunk.start:28].tolist()
+        if rng.random() < 0.3:
+            assert row["tokens"][0] == bos and first == 0
+            seen_bos += 1
+        else:
+            assert row["tokens"][:first + 1].tolist() == codes[max(0, chunk.start - 19):chunk.start].tolist()
+            seen_context += 1
+        goal = loader._goal(int(records[i][0]), chunk.start, 28)
+        np.testing.assert_array_equal(row["goal"], goal)
+    assert seen_bos > 3 and seen_context > 3 and len(starts) > 5 and min(starts) > 12
+    # a_long: a straight 5.04 m walk over capture frames 0..329 at constant speed; its second annotation
+    # runs to the last feature frame (108 = capture 324), so the recorded chunk's goal (from model frame
+    # 48 = capture 144) is the rest of the walk, straight ahead, 6 s later
+    goal = loader.goal(i)
+    np.testing.assert_allclose(goal[:2], [0.0, np.hypot(3.9, 3.2) * (324 - 144) / 329], atol=0.01)
+    np.testing.assert_allclose(goal[2], (108 - 48) / 10.0, atol=1e-5)
+    a, b = (pipeline.make_train_iterator(config, "planner", 4, 0, 1) for _ in range(2))
+    first = [next(a) for _ in range(2)]
+    for x, y in zip(first, [next(b) for _ in range(2)]):
+        np.testing.assert_array_equal(x["tokens"], y["tokens"])
+        np.testing.assert_array_equal(x["goal"], y["goal"])
+    state = a.get_state()
+    expected = [next(a) for _ in range(3)]
+    resumed = pipeline.make_train_iterator(config, "planner", 4, 0, 1)
+    resumed.set_state(state)
+    for x, y in zip(expected, [next(resumed) for _ in range(3)]):
+        np.testing.assert_array_equal(x["tokens"], y["tokens"])
+        np.testing.assert_array_equal(x["goal"], y["goal"])

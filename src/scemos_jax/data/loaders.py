@@ -98,7 +98,8 @@ class WindowLoader(LazyLoader):
             recon = np.asarray(st["tokens"].recon[rec:rec + self.window], np.float32)
             trajectory = np.concatenate([normed[:, s] for s in layout.TRAJECTORY], axis=-1)
             return {"motion": recon, "trajectory": trajectory.astype(np.float32)}
-        out = {"motion": normed.astype(np.float32)}
+        # The stats travel with each window: the tokenizer's root loss denormalises with them.
+        out = {"motion": normed.astype(np.float32), "norm_mean": st["mean"], "norm_std": st["std"]}
         if self.sensor is not None:
             frames = token_map_frames(start, self.window // self.fpt, self.fpt)
             poses = np.asarray(motion.root[base + frames])
@@ -108,13 +109,18 @@ class WindowLoader(LazyLoader):
 
 
 class PlannerLoader(LazyLoader):
-    """Planner rows. records (M, 5): (sequence index, token start, token end, ends, text row)."""
+    """Planner rows. records (M, 8): (sequence index, chunk start, chunk end, ends, text row, annotation
+    token start, annotation token end, navigation). `__call__(index)` gives the recorded chunk with its
+    context (evaluation); `draw(index, rng)` applies the training draws of planner_samples.draw_chunk
+    (p_inner_start, p_bos). Every row carries "goal" (3,): planner_samples.span_goal of its chunk."""
 
     def __init__(self, motion_dir: str, tokens_dir: str, text_dir: str, bev_dir: str, bevfeat_dir: str | None,
-                 records: np.ndarray, seq_len: int, window_tokens: int, frames_per_token: int):
+                 records: np.ndarray, seq_len: int, window_tokens: int, frames_per_token: int,
+                 p_inner_start: float = 0.0, p_bos: float = 0.0):
         self.motion_dir, self.tokens_dir, self.text_dir = motion_dir, tokens_dir, text_dir
         self.bev_dir, self.bevfeat_dir, self.records = bev_dir, bevfeat_dir, np.asarray(records, np.int64)
         self.seq_len, self.window_tokens, self.fpt = int(seq_len), int(window_tokens), int(frames_per_token)
+        self.p_inner_start, self.p_bos = float(p_inner_start), float(p_bos)
 
     def _open(self) -> dict:
         from scemos_jax.data.tokens import TokenStore
@@ -123,18 +129,39 @@ class PlannerLoader(LazyLoader):
                 "text": cache.TextCache(self.text_dir), "bev": cache.BevCache(self.bev_dir, self.bevfeat_dir)}
 
     def __call__(self, index: int) -> dict[str, Any]:
-        from scemos_jax.data.planner_samples import Span, planner_row
+        return self.draw(index, None)
+
+    def goal(self, index: int) -> np.ndarray:
+        """(3,) goal of record `index`'s recorded chunk (reads only the root trajectory)."""
+        seq, c0, _, _, _, _, a1, _ = (int(v) for v in self.records[index])
+        return self._goal(seq, c0, a1)
+
+    def _goal(self, seq: int, chunk_start: int, span_end: int) -> np.ndarray:
+        from scemos_jax.data.planner_samples import span_goal
+
+        motion = self.state["motion"]
+        root = motion.root[motion.rows(seq)]
+        return span_goal(root, chunk_start * self.fpt, span_end * self.fpt - 1, motion.fps)
+
+    def draw(self, index: int, rng: np.random.Generator | None) -> dict[str, Any]:
+        """The row of record `index`; rng None: no draws (the recorded chunk, its context kept)."""
+        from scemos_jax.data.planner_samples import Span, draw_chunk, planner_row
         from scemos_jax.data.windows import capture_frame_of
 
         st = self.state
-        seq, t0, t1, ends, text_row = (int(v) for v in self.records[index])
+        seq, c0, c1, ends, text_row, a0, a1, _ = (int(v) for v in self.records[index])
+        chunk = Span(c0, c1, bool(ends))
+        bos = False
+        if rng is not None:
+            chunk = draw_chunk(chunk, a0, a1, self.window_tokens, self.p_inner_start, rng)
+            bos = bool(rng.random() < self.p_bos)
         record = st["motion"].sequences[seq]
         codes = st["tokens"].sequence_codes(record["id"])
-        out = planner_row(codes, Span(t0, t1, bool(ends)), self.seq_len, self.window_tokens,
-                          st["tokens"].codebook_size)
+        out = planner_row(codes, chunk, self.seq_len, self.window_tokens, st["tokens"].codebook_size, bos)
+        out["goal"] = self._goal(seq, chunk.start, a1)
         out["text"] = np.asarray(st["text"].features[text_row], np.float32)
         out["text_mask"] = np.asarray(st["text"].mask[text_row], bool)
-        frame = int(capture_frame_of(t0 * self.fpt, record["fps"], st["motion"].fps))
+        frame = int(capture_frame_of(chunk.start * self.fpt, record["fps"], st["motion"].fps))
         row = st["bev"].row(record["id"], frame)
         if st["bev"].features is not None:
             out["bev"] = np.asarray(st["bev"].features[row], np.float32)

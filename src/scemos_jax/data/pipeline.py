@@ -7,6 +7,9 @@ with `config.data.shuffle_seed` (reshuffled each epoch), repeated forever, loade
 loader (data/loaders.py) and batched (drop remainder). With `config.data.num_workers > 0` the
 loading runs in that many worker processes (`mp_prefetch`), otherwise in threads of this process.
 `get_state`/`set_state` round-trip: a restored iterator yields exactly the batches that follow.
+Planner records that are navigation spans appear `data.planner.nav_weight` times as often (a
+seeded, fixed repetition of the record list before the shuffle), and each drawn row applies the
+loader's training draws through grain's `random_map` (seeded per element: reproducible, resumable).
 
 `make_eval_iterator(...)` streams the val split once, in order, the last batch padded with
 records of weight 0 (the "weight" key) so every batch has the same shape.
@@ -19,7 +22,7 @@ import numpy as np
 
 from scemos_jax.data import cache
 from scemos_jax.data.loaders import EvaluatorLoader, Padded, PlannerLoader, SceneSensor, WindowLoader
-from scemos_jax.data.planner_samples import annotation_tokens, split_span
+from scemos_jax.data.planner_samples import annotation_tokens, is_navigation, split_span
 from scemos_jax.data.windows import model_frame_of, window_index
 from scemos_jax.errors import DataError, ScemosError
 
@@ -48,8 +51,27 @@ def window_records(motion: cache.MotionCache, split: str, window: int, stride: i
     return local
 
 
+PLANNER_DATA = {"p_inner_start": 0.0, "p_bos": 0.0, "nav_weight": 1.0}  # config.data.planner defaults
+
+
+def planner_data(config) -> dict:
+    """config.data.planner with its defaults (docs/training.md): every value a probability or weight."""
+    block = dict(config.data.get("planner", None) or {})
+    unknown = set(block) - set(PLANNER_DATA)
+    if unknown:
+        raise ScemosError(f"config.data.planner: unknown keys {sorted(unknown)}; known: {sorted(PLANNER_DATA)}")
+    out = {k: float(block.get(k, v)) for k, v in PLANNER_DATA.items()}
+    for key in ("p_inner_start", "p_bos"):
+        if not 0.0 <= out[key] <= 1.0:
+            raise ScemosError(f"config.data.planner.{key} = {out[key]}: must be a probability in [0, 1]")
+    if not out["nav_weight"] >= 1.0:
+        raise ScemosError(f"config.data.planner.nav_weight = {out['nav_weight']}: must be >= 1 (1: no oversampling)")
+    return out
+
+
 def planner_records(config, motion: cache.MotionCache, tokens, text: cache.TextCache, split: str) -> np.ndarray:
-    """(M, 5) (sequence index, token start, token end, ends, text row) of the spans of `split`."""
+    """(M, 8) (sequence index, chunk start, chunk end, ends, text row, annotation token start, annotation
+    token end, navigation 0/1) of the window-sized chunks of the annotations of `split`."""
     from scemos_jax.data.reader import open_dataset
 
     ds = open_dataset(str(config.data.root))
@@ -58,10 +80,23 @@ def planner_records(config, motion: cache.MotionCache, tokens, text: cache.TextC
     for i in motion.indices(split):
         record = motion.sequences[i]
         n_tok = int(tokens.by_id[record["id"]]["num_tokens"])
+        root = motion.root[motion.rows(i)]
         for a in ds.sequence(record["id"]).annotations:
             t0, t1 = annotation_tokens(a.start, a.end, record["fps"], motion.fps, fpt, n_tok)
-            rows += [(i, s.start, s.end, int(s.ends), text.lookup(a.text)) for s in split_span(t0, t1, window_tokens)]
-    return np.asarray(rows, np.int64).reshape(-1, 5)
+            nav = int(is_navigation(root, t0 * fpt, t1 * fpt - 1, a.target is not None))
+            rows += [(i, s.start, s.end, int(s.ends), text.lookup(a.text), t0, t1, nav)
+                     for s in split_span(t0, t1, window_tokens)]
+    return np.asarray(rows, np.int64).reshape(-1, 8)
+
+
+def oversample(indices: np.ndarray, navigation: np.ndarray, weight: float, seed: int) -> np.ndarray:
+    """`indices` with each navigation entry repeated ⌊weight⌋ times, +1 with probability frac(weight)
+    (drawn once from `seed`): navigation spans are drawn `weight` times as often on average."""
+    nav = np.asarray(navigation, bool)
+    whole, frac = int(np.floor(weight)), float(weight - np.floor(weight))
+    extra = np.random.default_rng([int(seed), 0x0E5A]).random(len(indices)) < frac
+    counts = np.where(nav, whole + extra, 1)
+    return np.repeat(np.asarray(indices, np.int64), counts)
 
 
 def evaluator_records(config, motion: cache.MotionCache, text: cache.TextCache, split: str) -> np.ndarray:
@@ -120,8 +155,10 @@ def make_source(config, task_name: str, split: str):
                           f"{tokens.codebook_size} codes; set --config.model.codebook_size={tokens.codebook_size}")
     records = planner_records(config, motion, tokens, text, split)
     bevfeat = cache.part_dir(config, "bevfeat") if str(config.encoders.bev) == "dinov2" else None
+    draws = planner_data(config)
     loader = PlannerLoader(motion_dir, tokens.directory, text_dir, cache.part_dir(config, "bev"), bevfeat, records,
-                           int(config.data.sequence_tokens), int(config.data.tokens_per_window), fpt)
+                           int(config.data.sequence_tokens), int(config.data.tokens_per_window), fpt,
+                           draws["p_inner_start"], draws["p_bos"])
     return records, loader
 
 
@@ -155,8 +192,15 @@ def make_train_iterator(config, task_name: str, local_batch: int, process_index:
         raise DataError(f"{config.data.root}: the {split} split gives {len(records)} {task_name} examples, too few "
                         f"for {process_count} host(s) (windows need {int(config.data.window)} model frames at "
                         f"{float(config.data.fps):g} fps)")
-    ds = grain.MapDataset.source(shard.tolist()).shuffle(seed=int(config.data.get("shuffle_seed", 0)))
-    ds = ds.repeat().map(loader).batch(int(local_batch), drop_remainder=True)
+    seed = int(config.data.get("shuffle_seed", 0))
+    if task_name == "planner":
+        shard = oversample(shard, records[shard, 7], planner_data(config)["nav_weight"], seed)
+    ds = grain.MapDataset.source(shard.tolist()).shuffle(seed=seed).repeat()
+    if task_name == "planner":  # chunk and context draws, different each epoch
+        ds = ds.random_map(loader.draw, seed=seed)
+    else:
+        ds = ds.map(loader)
+    ds = ds.batch(int(local_batch), drop_remainder=True)
     return _finish(ds, config)
 
 
