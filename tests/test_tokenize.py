@@ -163,3 +163,24 @@ def test_planner_training_draws_goals_and_resume(tokenized):
     for x, y in zip(expected, [next(resumed) for _ in range(3)]):
         np.testing.assert_array_equal(x["tokens"], y["tokens"])
         np.testing.assert_array_equal(x["goal"], y["goal"])
+
+
+def test_goal_validation_reports_error_and_chance(tokenized):
+    from models_fixtures import numpy_variables
+    from scemos_jax.train import task_planner
+
+    root, _, workdir, _ = tokenized
+    config = tiny_config("planner", root, f"--config.tokenizer_workdir={workdir}")
+    config.data.bev_capture_stride = 150
+    prepare(config, workers=1, progress=False, log=lambda _: None)
+    model = task_planner.build_model(config)
+    row = next(pipeline.make_eval_iterator(config, "planner", 2))
+    variables = numpy_variables(model, row["tokens"], row["text"], row["text_mask"], row["bev_image"])
+    out = task_planner.goal_validation(config, variables, batch_size=4)
+    records, loader = pipeline.make_source(config, "planner", "val")
+    goals = np.stack([loader.goal(i) for i in range(len(records))])
+    mean = task_planner.train_goal_mean(config)
+    assert out["chunks"] == len(records) > 0
+    np.testing.assert_allclose(out["goal_chance_m"], np.linalg.norm(goals[:, :2] - mean[:2], axis=1).mean(), rtol=1e-5)
+    np.testing.assert_allclose(out["goal_chance_s"], np.abs(goals[:, 2] - mean[2]).mean(), rtol=1e-5)
+    assert np.isfinite(out["goal_err_m"]) and out["goal_err_m"] > 0

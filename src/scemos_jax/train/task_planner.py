@@ -1,5 +1,6 @@
 """Training task of the planner: batches {"tokens", "targets", "loss_mask" (B,L), "text" (B,Lt,Dt),
-"text_mask" (B,Lt), and "bev_image" (B,S,S,3) with the BEV CNN or "bev" (B,49,Db) with cached features}."""
+"text_mask" (B,Lt), "goal" (B,3), and "bev_image" (B,S,S,3) with the BEV CNN or "bev" (B,49,Db) with
+cached features}. `goal_validation` scores the goal head on the val split against chance."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ def batch_spec(config) -> dict:
     n, lt, k = int(config.data.sequence_tokens), int(config.data.text_len), int(config.model.codebook_size)
     spec = {"tokens": ((n,), np.int32, k), "targets": ((n,), np.int32, k + 1),
             "loss_mask": ((n,), np.float32), "text": ((lt, int(config.encoders.text_dim)), np.float32),
-            "text_mask": ((lt,), np.bool_)}
+            "text_mask": ((lt,), np.bool_), "goal": ((3,), np.float32)}
     if config.encoders.bev == "cnn":
         spec["bev_image"] = ((int(config.data.bev_size),) * 2 + (3,), np.uint8, 256)
     else:
@@ -41,3 +42,44 @@ def make_task(config) -> Task:
 
     return Task(name="planner", init_variables=init_variables, loss_fn=loss_fn,
                 make_data=pipeline_data("planner"), batch_spec=batch_spec(config))
+
+
+def goal_validation(config, variables, batch_size: int = 32, split: str = "val") -> dict:
+    """The goal head on every chunk of `split` (recorded starts, context kept, no condition dropped):
+    {"goal_err_m", "goal_err_s"} and the chance level {"goal_chance_m", "goal_chance_s"} of always
+    predicting the mean goal of the train split's chunks, with "chunks" (how many were scored)."""
+    import jax
+    import jax.numpy as jnp
+
+    from scemos_jax.data import pipeline
+    from scemos_jax.models.losses import goal_errors
+
+    model = build_model(config)
+    reference = jnp.asarray(train_goal_mean(config))
+
+    @jax.jit
+    def predict(batch):
+        bev = batch["bev_image"] if model.bev_encoder == "cnn" else batch["bev"]
+        goal_xz = batch["goal"][:, :2] if model.oracle_goal else None
+        _, goal = model.apply(variables, batch["tokens"], batch["text"], batch["text_mask"], bev,
+                              goal_xz=goal_xz, return_goal=True)
+        return goal
+
+    sums, total = {}, 0.0
+    for batch in pipeline.make_eval_iterator(config, "planner", batch_size, split=split):
+        batch = {k: jnp.asarray(v) for k, v in batch.items()}
+        n = float(batch["weight"].sum())
+        errs = goal_errors(predict(batch), batch["goal"], batch["weight"], reference)
+        for k, v in errs.items():
+            sums[k] = sums.get(k, 0.0) + float(v) * n
+        total += n
+    return {**{k: v / max(total, 1.0) for k, v in sums.items()}, "chunks": int(total)}
+
+
+def train_goal_mean(config) -> np.ndarray:
+    """(3,) mean goal (left m, forward m, seconds) of the recorded chunks of the train split."""
+    from scemos_jax.data import pipeline
+
+    records, loader = pipeline.make_source(config, "planner", "train")
+    goals = [loader.goal(i) for i in range(len(records))]
+    return np.mean(goals, axis=0).astype(np.float32) if goals else np.zeros(3, np.float32)
