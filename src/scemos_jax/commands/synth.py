@@ -12,6 +12,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (same seed -> same bytes)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--sequences-per-scene", type=int, default=4, help="motion sequences per room")
+    parser.add_argument("--train-sequences-per-scene", type=int, default=None,
+                        help="motion sequences per train room (default: --sequences-per-scene); val and test "
+                             "rooms keep theirs, so their cases do not change")
     parser.add_argument("--max-seconds", type=float, default=40.0, help="longest sequence, seconds")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -22,6 +25,7 @@ def run(args) -> int:
 
     path = synthesize(args.out, num_scenes=args.scenes, seed=args.seed,
                       sequences_per_scene=args.sequences_per_scene, workers=args.workers,
-                      progress=not args.no_progress, max_seconds=args.max_seconds, overwrite=args.overwrite)
+                      progress=not args.no_progress, max_seconds=args.max_seconds, overwrite=args.overwrite,
+                      train_sequences_per_scene=args.train_sequences_per_scene)
     print(path)
     return 0

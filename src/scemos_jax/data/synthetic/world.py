@@ -57,24 +57,38 @@ def make_scene(task: tuple) -> dict:
             "sequences": out, "rejected": rejected, "dropped": dropped}
 
 
+def scene_tasks(seed: int, splits: list[str], per_scene: int, train_per_scene: int | None,
+                max_seconds: float) -> list[tuple]:
+    """make_scene's task of every room. A train room draws `train_per_scene` sequences (more navigation
+    supervision); SeedSequence.spawn is prefix-stable, so its first `per_scene` are the same as without."""
+    if train_per_scene is not None and train_per_scene < 1:
+        raise ScemosError(f"--train-sequences-per-scene must be >= 1, got {train_per_scene}")
+    counts = [int(train_per_scene) if train_per_scene is not None and split == "train" else per_scene
+              for split in splits]
+    return [(i, ss, counts[i], max_seconds)
+            for i, ss in enumerate(np.random.SeedSequence(seed).spawn(len(splits)))]
+
+
 def synthesize(out_dir: str, num_scenes: int = 100, seed: int = 0, sequences_per_scene: int = 4,
                workers: int = 2, progress: bool = True, max_seconds: float = 40.0,
-               overwrite: bool = False) -> str:
+               overwrite: bool = False, train_sequences_per_scene: int | None = None) -> str:
     """Write the procedural dataset to `out_dir` (docs/dataset_format.md) and return its path.
 
     Scene i is made from np.random.SeedSequence(seed).spawn(num_scenes)[i]; workers only change
-    the speed, never the bytes.
+    the speed, never the bytes. `train_sequences_per_scene` (default: sequences_per_scene) gives
+    train rooms more sequences; val and test rooms keep theirs (see scene_tasks).
     """
     if num_scenes < 1:
         raise ScemosError(f"--scenes must be >= 1, got {num_scenes}")
     if sequences_per_scene < 1:
         raise ScemosError(f"--sequences-per-scene must be >= 1, got {sequences_per_scene}")
     splits = split_scenes(num_scenes, seed)
-    tasks = [(i, ss, sequences_per_scene, max_seconds)
-             for i, ss in enumerate(np.random.SeedSequence(seed).spawn(num_scenes))]
+    tasks = scene_tasks(seed, splits, sequences_per_scene, train_sequences_per_scene, max_seconds)
     info = {"generator": "scemos_jax.data.synthetic", "motions_version": MOTIONS_VERSION, "seed": seed,
             "num_scenes": num_scenes, "sequences_per_scene": sequences_per_scene, "fps": FPS,
             "max_seconds": max_seconds}
+    if train_sequences_per_scene is not None:
+        info["train_sequences_per_scene"] = int(train_sequences_per_scene)
     rejected = 0
     with DatasetWriter(out_dir, name=f"synthetic-seed{seed}", source="synthetic", info=info,
                        overwrite=overwrite) as w:
