@@ -14,9 +14,6 @@ import numpy as np
 
 from scemos_jax.data.synthetic.character import Character
 from scemos_jax.data.synthetic.motion_curves import glide, min_jerk, nearest_angle, window
-from scemos_jax.data.synthetic.motion_rig import body_frame
-from scemos_jax.rotations import yaw_to_matrix
-from scemos_jax.skeleton import yaw_forward
 
 SWING_RISE = 0.35          # fraction of a swing spent rising to the apex (and, at its end, landing)
 HORIZONTAL_LAG = 0.10      # fraction of a swing at each end in which the foot moves only vertically
@@ -52,20 +49,32 @@ def swing_height(s: np.ndarray, y0: float, y1: float, clearance: float) -> np.nd
     return np.where(s < 0.5, up, down)
 
 
-def _toe_pivot(char: Character, side: int, yaw, angle) -> np.ndarray:
-    """(..., 3) ankle displacement when a flat foot of `yaw` lifts its heel by `angle` about the toe."""
-    yaw, angle = np.atleast_1d(yaw), np.atleast_1d(angle)
-    off = char.offsets["toe"] * (np.array([-1.0, 1.0, 1.0]) if side else 1.0)
-    return (body_frame(yaw, np.zeros_like(angle)) - body_frame(yaw, -angle)) @ off
+def _heel_lift(char: Character, angle):
+    """(forward, up) ankle displacement, m, when a flat foot lifts its heel by `angle` about the
+    toe (the rig's foot frame rotated by foot_pitch = -angle, in closed form)."""
+    _, oy, oz = char.offsets["toe"]
+    c, s = np.cos(angle), np.sin(angle)
+    return oz * (1.0 - c) - s * oy, oy * (1.0 - c) + s * oz
 
 
-def heel_angle(char: Character, side: int, flat_ankle: np.ndarray, yaw: float, hip: np.ndarray) -> float:
-    """The smallest heel-off (<= HEEL_MAX) that brings the ankle of a flat foot within HEEL_REACH
-    of the leg's length from `hip` (3,)."""
-    angles = np.radians(np.arange(0.0, np.degrees(HEEL_MAX) + 1e-9, 2.5))
-    ankles = flat_ankle + _toe_pivot(char, side, np.full(len(angles), yaw), angles)
-    ok = np.linalg.norm(ankles - hip, axis=1) <= HEEL_REACH * char.leg
-    return float(angles[int(np.argmax(ok))] if ok.any() else HEEL_MAX)
+def _toe_pivot(char: Character, yaw, angle) -> np.ndarray:
+    """(..., 3) world ankle displacement of a heel lift by `angle` of a foot facing `yaw`."""
+    fwd, up = _heel_lift(char, angle)
+    return np.stack(np.broadcast_arrays(fwd * np.sin(yaw), up, fwd * np.cos(yaw)), -1)
+
+
+_HEEL_ANGLES = np.radians(np.arange(0.0, np.degrees(HEEL_MAX) + 1e-9, 2.5))
+
+
+def heel_angle(char: Character, flat_ankle: np.ndarray, yaw: float, hip: np.ndarray) -> float:
+    """The smallest heel-off (<= HEEL_MAX) that brings the ankle of a flat foot facing `yaw`
+    within HEEL_REACH of the leg's length from `hip` (3,)."""
+    d = hip - flat_ankle
+    along = d[0] * np.sin(yaw) + d[2] * np.cos(yaw)
+    fwd, up = _heel_lift(char, _HEEL_ANGLES)
+    dist2 = (along - fwd) ** 2 + (d[0] ** 2 + d[2] ** 2 - along ** 2) + (d[1] - up) ** 2
+    ok = dist2 <= (HEEL_REACH * char.leg) ** 2
+    return float(_HEEL_ANGLES[int(np.argmax(ok))] if ok.any() else HEEL_MAX)
 
 
 def foot_tracks(char: Character, feet: list[dict], steps: list, t: np.ndarray, starts: np.ndarray,
@@ -79,42 +88,45 @@ def foot_tracks(char: Character, feet: list[dict], steps: list, t: np.ndarray, s
     lift_xz = np.zeros((2, len(t), 2))                          # heel-off displacement left over in a swing
     current = [dict(f) for f in feet]
     landed = [0.0, 0.0]                                        # when each foot last came down
+    pelvis_up = char.standing_pelvis_height()
     for side in range(2):
         xz[side] = feet[side]["xz"]
         sole[side] = ground[side] = feet[side]["ground"]
         yaw[side] = feet[side]["yaw"]
     for st, t0 in zip(steps, starts):
-        k, prev = st.side, current[st.side]
-        s = (t - t0) / swing
-        during, after = (s > 0) & (s < 1), s >= 1
+        k, prev, to = st.side, current[st.side], np.asarray(st.xz, np.float64)
+        a, b = np.searchsorted(t, t0, "right"), np.searchsorted(t, t0 + swing, "left")   # frames in the swing
+        s = (t[a:b] - t0) / swing
         new_yaw = nearest_angle(st.yaw, prev["yaw"])
-        h = glide(window(s[during], HORIZONTAL_LAG, 1.0 - HORIZONTAL_LAG))
-        xz[k, during] = prev["xz"] + (np.asarray(st.xz) - prev["xz"]) * h[:, None]
-        yaw[k, during] = prev["yaw"] + (new_yaw - prev["yaw"]) * h
-        sole[k, during] = swing_height(s[during], prev["ground"], st.ground, clearance)
-        ground[k, during] = prev["ground"] + (st.ground - prev["ground"]) * h
-        planted[k, during] = False
-        xz[k, after], yaw[k, after], sole[k, after], ground[k, after] = st.xz, new_yaw, st.ground, st.ground
+        h = glide(window(s, HORIZONTAL_LAG, 1.0 - HORIZONTAL_LAG))
+        xz[k, a:b] = prev["xz"] + (to - prev["xz"]) * h[:, None]
+        yaw[k, a:b] = prev["yaw"] + (new_yaw - prev["yaw"]) * h
+        sole[k, a:b] = swing_height(s, prev["ground"], st.ground, clearance)
+        ground[k, a:b] = prev["ground"] + (st.ground - prev["ground"]) * h
+        planted[k, a:b] = False
+        xz[k, b:], yaw[k, b:], sole[k, b:], ground[k, b:] = to, new_yaw, st.ground, st.ground
         # Heel-off before a forward step, as far as the leg needs to reach its foot at toe-off.
-        i0 = min(int(np.searchsorted(t, t0)), len(t) - 1)
-        hip_off = char.offsets["hip"] * (np.array([-1.0, 1.0, 1.0]) if k else 1.0)
-        hip = (np.r_[pelvis_xz[i0, 0], prev["ground"] + char.standing_pelvis_height(), pelvis_xz[i0, 1]]
-               + yaw_to_matrix(prev["yaw"]) @ hip_off)
-        flat = np.r_[prev["xz"][0], prev["ground"] + char.ankle_height, prev["xz"][1]]
-        forward = float(np.dot(np.asarray(st.xz) - prev["xz"], yaw_forward(prev["yaw"])))
-        angle = heel_angle(char, k, flat, prev["yaw"], hip) if forward > 0 else 0.0
+        f = (np.sin(prev["yaw"]), np.cos(prev["yaw"]))
+        angle = 0.0
+        if (to[0] - prev["xz"][0]) * f[0] + (to[1] - prev["xz"][1]) * f[1] > 0:
+            hx, hy, hz = char.offsets["hip"] * (-1.0 if k else 1.0, 1.0, 1.0)
+            i0 = min(a, len(t) - 1)
+            hip = np.array([pelvis_xz[i0, 0] + hx * f[1] + hz * f[0], prev["ground"] + pelvis_up + hy,
+                            pelvis_xz[i0, 1] - hx * f[0] + hz * f[1]])
+            flat = np.array([prev["xz"][0], prev["ground"] + char.ankle_height, prev["xz"][1]])
+            angle = heel_angle(char, flat, prev["yaw"], hip)
         h0 = max(landed[k], t0 - HEEL_TIME * step_time)
-        peel = (t > h0) & (t <= t0)
-        heel[k, peel] = angle * min_jerk((t[peel] - h0) / max(t0 - h0, 1e-9))
-        heel[k, during] = angle * (1.0 - min_jerk(window(s[during], *PITCH_RETURN)))
+        p0 = np.searchsorted(t, h0, "right")
+        heel[k, p0:a] = angle * min_jerk((t[p0:a] - h0) / max(t0 - h0, 1e-9))
+        heel[k, a:b] = angle * (1.0 - min_jerk(window(s, *PITCH_RETURN)))
         # The ankle glides from where heel-off left it, so it never slips back as the foot flattens.
-        lift_xz[k, during] = _toe_pivot(char, k, prev["yaw"], angle)[0, [0, 2]] * (1.0 - h)[:, None]
-        current[k] = {"xz": np.asarray(st.xz, np.float64), "ground": float(st.ground), "yaw": new_yaw}
+        lift_xz[k, a:b] = _toe_pivot(char, prev["yaw"], angle)[[0, 2]] * (1.0 - h)[:, None]
+        current[k] = {"xz": to, "ground": float(st.ground), "yaw": new_yaw}
         landed[k] = t0 + swing
     ankle = np.zeros((len(t), 2, 3))
     for side in range(2):
         flat = np.stack([xz[side, :, 0], sole[side] + char.ankle_height, xz[side, :, 1]], 1)
-        pivot = _toe_pivot(char, side, yaw[side], heel[side])   # planted: the toe stays where a flat foot puts it
+        pivot = _toe_pivot(char, yaw[side], heel[side])   # planted: the toe stays where a flat foot puts it
         swinging = ~planted[side]
         pivot[swinging, 0], pivot[swinging, 2] = lift_xz[side, swinging, 0], lift_xz[side, swinging, 1]
         ankle[:, side] = flat + pivot
