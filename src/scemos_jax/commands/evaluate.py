@@ -12,10 +12,18 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+def is_report(path) -> bool:
+    """A report.json that `scemos evaluate` wrote (its tables and manifest)."""
+    from scemos_jax.folder_safety import read_json_object
+
+    data = read_json_object(path)
+    return data is not None and "table1" in data and "manifest" in data
+
+
 def run(args) -> int:
     import pathlib
 
-    from scemos_jax import configs
+    from scemos_jax import configs, folder_safety
     from scemos_jax.evaluate.runner import evaluate_workdir
     from scemos_jax.io_utils import check_writable
 
@@ -25,7 +33,12 @@ def run(args) -> int:
     if "evaluate" not in config:
         raise configs.ScemosError(f"{workdir}/config.json is not a pipeline config (run `scemos pipeline` first)")
     check_writable(pathlib.Path(args.out).parent if args.out else workdir)  # not after every case is scored
-    report = evaluate_workdir(workdir, config, out=args.out, progress=not args.no_progress)
+    if args.out:  # report.json and report.md beside it: replace only a report scemos wrote
+        target = pathlib.Path(args.out)
+        folder_safety.refuse_overwrite([target, target.with_suffix(".md")], ours=is_report(target),
+                                       what="a report", where=str(target.parent))
+    with folder_safety.folder_lock(workdir):  # the manifest and report are written in W: one writer
+        report = evaluate_workdir(workdir, config, out=args.out, progress=not args.no_progress)
     out = args.out or str(workdir / "report.json")
     print(f"report written to {out} ({report['manifest']['num_cases']} cases)")
     return 0

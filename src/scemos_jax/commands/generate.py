@@ -71,6 +71,38 @@ def _scene(args, models):
     return ds.scene(scene_id), scene_id
 
 
+def is_generated_npz(path: str) -> bool:
+    """An .npz that `scemos generate` wrote (generate/outputs.py's keys)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False
+    return {"joints.npy", "texts.npy", "seed.npy", "spans.npy", "bvh_fit_error_mm.npy"} <= names
+
+
+def _check_out(args, models, scene_id: str) -> None:
+    """--out is a folder outside the workdir and the dataset, and the files this run writes there
+    replace only an earlier generation's outputs, never a file of the user's."""
+    from scemos_jax import folder_safety
+
+    out = args.out
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ScemosError(f"--out {out}: is a file; --out names the folder the .npz, .bvh and .mp4 go to")
+    data = None
+    if not args.scene_mesh:
+        from scemos_jax import configs
+
+        data = args.data or str(configs.config_from_workdir(os.path.join(models.workdir, "planner")).data.get("root", ""))
+    folder_safety.check_apart(out, {"--workdir": str(models.workdir), "the dataset": data}, allow_contains=True)
+    prefix = os.path.join(out, f"{scene_id}_seed{args.seed}")
+    targets = [prefix + ".npz", prefix + ".bvh"] + ([] if args.no_video else [prefix + ".mp4"])
+    folder_safety.refuse_overwrite(targets, ours=is_generated_npz(prefix + ".npz"), what="a generated motion",
+                                   where=out)
+
+
 def run(args) -> int:
     from scemos_jax.generate import generate, load_models
     from scemos_jax.generate.outputs import write_outputs
@@ -83,6 +115,7 @@ def run(args) -> int:
         raise ScemosError("--text must not be empty")
     models = load_models(args.workdir)
     scene, scene_id = _scene(args, models)
+    _check_out(args, models, scene_id)  # before the generation, not after it
     check_writable(args.out)  # not after the whole generation
     start = _start(args.start)
     if start is not None:  # a body must fit there: not outside the room, in a wall or in the sofa

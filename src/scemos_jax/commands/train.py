@@ -13,7 +13,7 @@ HELP = "train one model (tokenizer, planner, refiner or evaluator) from a config
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--config", required=True, help="experiments/FILE.py[:variant], e.g. experiments/vqvae.py:tiny")
+    parser.add_argument("--config", required=True, help="a config file experiments/FILE.py[:variant], or a shipped one by name, e.g. vqvae:tiny")
     parser.add_argument("--workdir", required=True, help="folder for checkpoints, metrics.jsonl, events and plots")
     parser.add_argument("--force", action="store_true",
                         help="continue a workdir even though it was trained with a different config")

@@ -161,6 +161,19 @@ def cache_root(config) -> str:
     return os.path.abspath(explicit or os.path.join(str(config.data.root), "cache"))
 
 
+def check_cache_location(config) -> None:
+    """The cache is written beside the data, never among it: config.data.cache_dir may be the default
+    DATA/cache or any folder apart from the dataset, not the dataset itself, a folder inside it or
+    one that contains it (its parts would land among the user's files)."""
+    from scemos_jax.folder_safety import UnsafeOutput, overlap
+
+    root, where = os.path.abspath(str(config.data.root)), cache_root(config)
+    how = overlap(where, root)
+    if how is not None and where != os.path.join(root, "cache"):
+        raise UnsafeOutput(f"config.data.cache_dir {where} {how} the dataset {root}; leave it unset (the cache "
+                           f"then lives in {os.path.join(root, 'cache')}) or pick a folder outside the dataset")
+
+
 def part_dir(config, part: str, identity: str | None = None) -> str:
     return os.path.join(cache_root(config), f"{part}-{part_key(config, part, identity)}")
 

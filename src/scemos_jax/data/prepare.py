@@ -17,6 +17,7 @@ from scemos_jax.data import cache, chunked
 from scemos_jax.data.reader import open_dataset
 from scemos_jax.data.validate import require_valid_dataset
 from scemos_jax.errors import DataError
+from scemos_jax.folder_safety import folder_lock
 
 MOTION_CHUNK = 32        # sequences per chunk
 HEIGHTMAP_CHUNK = 16
@@ -195,6 +196,7 @@ def prepare(config, parts: list[str] | None = None, workers: int | None = None, 
     Returns {part: "built" | "up to date"}; `log` receives one line per part (default: stderr).
     """
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
+    cache.check_cache_location(config)  # first: refusing costs nothing
     workers = max(1, int(workers or os.cpu_count() or 1))
     require_valid_dataset(str(config.data.root), float(config.data.fps))  # before any part is built
     wanted = list(parts or cache.parts_needed(config))
@@ -206,8 +208,12 @@ def prepare(config, parts: list[str] | None = None, workers: int | None = None, 
             done[part] = "up to date"
             log(f"{part}: up to date ({directory})")
             continue
-        os.makedirs(directory, exist_ok=True)
-        BUILDERS[part](config, directory, cache.part_inputs(config, part, identity), workers, progress)
+        with folder_lock(directory):  # one builder per part; creates the folder
+            if cache.is_complete(directory):  # another process finished it while we looked
+                done[part] = "up to date"
+                log(f"{part}: up to date ({directory})")
+                continue
+            BUILDERS[part](config, directory, cache.part_inputs(config, part, identity), workers, progress)
         done[part] = "built"
         log(f"{part}: built ({directory})")
     return done

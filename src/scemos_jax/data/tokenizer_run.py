@@ -22,6 +22,7 @@ from scemos_jax.data.loaders import SceneSensor
 from scemos_jax.data.tokens import checkpoint_identity, tokens_dir
 from scemos_jax.data.windows import token_map_frames
 from scemos_jax.errors import ScemosError
+from scemos_jax.folder_safety import folder_lock
 
 
 def chunk_plan(num_frames: int, window: int, fpt: int) -> tuple[int, list[tuple[int, int, int]]]:
@@ -57,11 +58,7 @@ def restore_variables(workdir: str, step: int) -> dict:
 
 def tokenize_workdir(workdir: str, overrides=(), batch: int = 16, progress: bool = True) -> tuple[str, bool]:
     """Write W/tokens/<checkpoint id>/; returns (directory, built) — built False when it was up to date."""
-    import jax
-
     from scemos_jax import configs
-    from scemos_jax.models import losses
-    from scemos_jax.train.task_vqvae import build_model
 
     workdir = os.path.abspath(workdir)
     config = configs.config_from_workdir(workdir)
@@ -73,7 +70,18 @@ def tokenize_workdir(workdir: str, overrides=(), batch: int = 16, progress: bool
     out = tokens_dir(workdir, step, digest)
     if cache.is_complete(out):
         return out, False
-    os.makedirs(out, exist_ok=True)
+    with folder_lock(out):  # one writer of these tokens; creates the folder
+        if cache.is_complete(out):  # another process finished them while we looked
+            return out, False
+        _write_tokens(config, workdir, step, digest, out, batch, progress)
+    return out, True
+
+
+def _write_tokens(config, workdir: str, step: int, digest: str, out: str, batch: int, progress: bool) -> None:
+    import jax
+
+    from scemos_jax.train.task_vqvae import build_model
+
     model = build_model(config)
     variables = restore_variables(workdir, step)
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
@@ -132,4 +140,3 @@ def tokenize_workdir(workdir: str, overrides=(), batch: int = 16, progress: bool
     chunked.atomic_write_json(os.path.join(out, cache.META), {
         "checkpoint": {"step": step, "digest": digest}, "motion_key": cache.part_key(config, "motion"),
         "codebook_size": int(config.model.codebook_size), "frames_per_token": fpt, "sequences": records})
-    return out, True

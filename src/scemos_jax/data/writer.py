@@ -9,6 +9,7 @@ fixed date, so the same inputs give a byte-identical dataset.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -24,6 +25,7 @@ from scemos_jax.data.types import (
     ACTIONS, FORMAT_NAME, FORMAT_VERSION, MIN_SEQUENCE_FRAMES, SPLITS, Annotation, SceneMesh, SceneObject,
 )
 from scemos_jax.errors import DataError, ScemosError
+from scemos_jax.folder_safety import check_dataset_target, target_lock
 from scemos_jax.skeleton import NUM_JOINTS
 
 # Scene and sequence ids become folder names and JSON keys: keep them portable.
@@ -137,8 +139,11 @@ class DatasetWriter:
         w.add_sequence(seq_id, scene_id, joints, fps, annotations, extras=None)
 
     Scenes must be added before the sequences that use them. Nothing appears at `out_dir` unless the
-    `with` block finishes without an exception. An existing `out_dir` is refused unless
-    `overwrite=True`, in which case it is replaced only after the new dataset is complete.
+    `with` block finishes without an exception. A new or empty `out_dir` is written; an existing
+    dataset is replaced only with `overwrite=True`, only once the new dataset is complete, and only
+    when it holds nothing but the dataset's own files (folder_safety.check_dataset_target): a
+    folder of anything else is refused, never deleted. While open, the writer holds the lock of
+    `out_dir` (folder_safety.target_lock), so a second writer of the same folder is refused.
     """
 
     def __init__(self, out_dir: str, name: str, source: str, info: Optional[dict] = None,
@@ -155,30 +160,39 @@ class DatasetWriter:
         self._joints: Optional[_NpyStream] = None
         self._extras: dict[str, _NpyStream] = {}
         self._extras_fixed = False
+        self._lock = contextlib.ExitStack()
 
     # -- lifecycle ------------------------------------------------------------------------------
     def __enter__(self) -> "DatasetWriter":
-        if os.path.exists(self.out_dir) and not self.overwrite:
-            raise DataError(f"{self.out_dir}: already exists; pass overwrite=True (--overwrite) to replace it")
+        check_dataset_target(self.out_dir, self.overwrite)  # before the lock: creates nothing
+        self._lock.enter_context(target_lock(self.out_dir))
+        try:
+            self._open()
+        except BaseException:
+            self._lock.close()
+            raise
+        return self
+
+    def _open(self) -> None:
+        check_dataset_target(self.out_dir, self.overwrite)  # again, now that no other writer can change it
         parent = os.path.dirname(self.out_dir)
-        os.makedirs(parent, exist_ok=True)
         self._tmp = os.path.join(parent, f".{os.path.basename(self.out_dir)}.tmp-{os.getpid()}")
         if os.path.exists(self._tmp):
             shutil.rmtree(self._tmp)
         os.makedirs(os.path.join(self._tmp, "scenes"))
         os.makedirs(os.path.join(self._tmp, "motions"))
         self._joints = _NpyStream(os.path.join(self._tmp, "motions", "joints.npy"), np.float32, (NUM_JOINTS, 3))
-        return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
-        if exc_type is None:
-            try:
-                self._finish()
-            except BaseException:
+        with self._lock:
+            if exc_type is None:
+                try:
+                    self._finish()
+                except BaseException:
+                    self._abort()
+                    raise
+            else:
                 self._abort()
-                raise
-        else:
-            self._abort()
         return False
 
     def _abort(self) -> None:
@@ -205,6 +219,7 @@ class DatasetWriter:
             "num_scenes": len(self._scenes), "num_sequences": len(self._sequences),
             "num_frames": self._joints.rows, "extras": extras_meta, "info": self.info,
         })
+        check_dataset_target(self.out_dir, self.overwrite)  # a file added to it meanwhile is not lost
         if os.path.exists(self.out_dir):
             # Replace an existing dataset only now that the new one is complete.
             old = self._tmp + ".old"

@@ -21,6 +21,10 @@ A1 = "a1"
 MANIFEST = "manifest.json"
 REPORT_JSON, REPORT_MD = "report.json", "report.md"
 STAGES = "stages"
+CONFIG = "config.json"
+# Everything the pipeline writes at W's top level: a folder without W/config.json that holds any
+# of these is not a pipeline workdir scemos made, and is refused rather than overwritten.
+OUTPUTS = (CONFIG, STATS, TOKENIZER, PLANNER, REFINER, EVALUATOR, BASELINES, MANIFEST, REPORT_JSON, REPORT_MD, STAGES)
 
 
 def model_dir(workdir, name: str) -> pathlib.Path:

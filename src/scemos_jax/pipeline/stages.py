@@ -24,7 +24,7 @@ from typing import Callable
 
 import ml_collections
 
-from scemos_jax import configs
+from scemos_jax import configs, folder_safety
 from scemos_jax.data.validate import require_valid_dataset
 from scemos_jax.errors import ScemosError
 from scemos_jax.pipeline import blocks, layout, markers
@@ -172,9 +172,8 @@ def _check_stale(ctx: Context, stage: Stage, digest: str) -> None:
         raise ScemosError(f"stage {stage.name}: its inputs changed since {stage.folder} was trained "
                           f"(hash {old.get('hash')} -> {digest}); use a new --workdir, or --force to move "
                           "the old folder aside and train again")
-    aside = stage.folder.with_name(f"{stage.folder.name}.stale-{old.get('hash')}")
-    if aside.exists():
-        shutil.rmtree(aside)
+    # A free name: an earlier run moved aside under the same hash is kept, not replaced.
+    aside = folder_safety.free_name(stage.folder.with_name(f"{stage.folder.name}.stale-{old.get('hash')}"))
     stage.folder.rename(aside)
     ctx.log(f"stage {stage.name}: moved the old run aside to {aside}")
 
@@ -190,7 +189,30 @@ def run_pipeline(config: ml_collections.ConfigDict, workdir, *, only: list[str] 
     w = pathlib.Path(workdir).resolve()
     stages = build_stages(config, w)
     require_valid_dataset(str(config.data.root), float(config.data.fps))  # before any stage or write
-    w.mkdir(parents=True, exist_ok=True)
+    with folder_safety.folder_lock(w):  # one pipeline per workdir; creates it
+        check_pipeline_workdir(w)
+        return _run_stages(config, w, stages, only, force, progress, workers, log)
+
+
+def is_pipeline_config(data) -> bool:
+    """A W/config.json that `scemos pipeline` wrote (it has the model and evaluation blocks)."""
+    return isinstance(data, dict) and all(isinstance(data.get(k), dict) for k in ("tokenizer", "planner", "evaluate"))
+
+
+def check_pipeline_workdir(w: pathlib.Path) -> None:
+    """Refuse a folder that is not a pipeline workdir scemos made but holds files the pipeline writes."""
+    path = w / configs.CONFIG_FILENAME
+    if path.exists():
+        if not is_pipeline_config(folder_safety.read_json_object(path)):
+            raise folder_safety.UnsafeOutput(f"{path}: is not a config that scemos pipeline wrote, so {w} is not a "
+                                             f"pipeline workdir; {folder_safety.PICK_ANOTHER} for --workdir")
+        return
+    folder_safety.refuse_overwrite([w / n for n in layout.OUTPUTS], ours=False, what="a pipeline workdir",
+                                   where=str(w))
+
+
+def _run_stages(config, w: pathlib.Path, stages: list, only, force: bool, progress: bool, workers,
+                log) -> list[tuple[str, str]]:
     names = [s.name for s in stages]
     unknown = [n for n in only or [] if n not in names]
     if unknown:

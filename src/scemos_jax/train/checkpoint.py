@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import json
 import pathlib
-import shutil
 import sys
 from typing import Any
 
@@ -19,6 +18,7 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
+from scemos_jax import folder_safety
 from scemos_jax.errors import ScemosError
 from scemos_jax.train.state import TrainState, host_copy
 
@@ -34,11 +34,21 @@ def state_digest(state: TrainState) -> str:
     return h.hexdigest()
 
 
+def saved_steps(workdir: str | pathlib.Path) -> list[int]:
+    """Steps of the checkpoints in WORKDIR/checkpoints (orbax's `<step>` folders), without opening them."""
+    folder = pathlib.Path(workdir) / "checkpoints"
+    if not folder.is_dir():
+        return []
+    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit() and p.is_dir())
+
+
 class Checkpointer:
     """Saves every call (the loop decides when), keeps the newest `keep`, restores the newest good one."""
 
     def __init__(self, workdir: str | pathlib.Path, keep: int):
         self.directory = pathlib.Path(workdir).resolve() / "checkpoints"
+        if int(keep) < 1:  # orbax would delete every checkpoint, the trained model with them
+            raise ScemosError(f"keep_checkpoints must be >= 1 (the newest checkpoint is the trained model), got {keep}")
         self.keep = int(keep)
         self._manager = self._open()
 
@@ -112,15 +122,13 @@ class Checkpointer:
         return result
 
     def _move_aside(self, steps: list[int]) -> None:
-        # Moved, not deleted: a person may want to inspect it; a later save may reuse the step number.
+        # Moved, not deleted: a person may want to inspect it; a later save may reuse the step number,
+        # and an earlier corrupted copy of the same step keeps its own name.
         if jax.process_index() == 0:
             for step in steps:
                 src = self.directory / str(step)
-                dst = self.directory / f"corrupted-{step}"
-                if dst.exists():
-                    shutil.rmtree(dst)
                 if src.exists():
-                    src.rename(dst)
+                    src.rename(folder_safety.free_name(self.directory / f"corrupted-{step}"))
         if jax.process_count() > 1:
             from jax.experimental import multihost_utils
             multihost_utils.sync_global_devices("scemos_checkpoint_move_aside")

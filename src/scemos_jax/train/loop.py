@@ -7,6 +7,7 @@ parameters and logged losses of an uninterrupted run.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import pathlib
 import sys
@@ -17,10 +18,10 @@ import ml_collections
 import optax
 from tqdm import tqdm
 
-from scemos_jax import configs
+from scemos_jax import configs, folder_safety
 from scemos_jax.errors import ScemosError
 from scemos_jax.train import logging as run_logging
-from scemos_jax.train.checkpoint import Checkpointer, abstract_like
+from scemos_jax.train.checkpoint import Checkpointer, abstract_like, saved_steps
 from scemos_jax.train.optim import learning_rate_schedule, make_optimizer
 from scemos_jax.train.sharding import local_batch_size, make_mesh, replicate, replicated, shard_batch
 from scemos_jax.train.state import TrainState, all_finite, create_state, host_copy
@@ -66,28 +67,69 @@ def init_state(config, task: Task, tx, mesh, sample_batch) -> TrainState:
     return jax.jit(build, out_shardings=replicated(mesh))(key, sample_batch)
 
 
+TRAIN_OUTPUTS = (configs.CONFIG_FILENAME, run_logging.METRICS_FILENAME, run_logging.ENVIRONMENT_FILENAME,
+                 "checkpoints", "events", "plots")  # what train() writes in WORKDIR
+
+
+def is_training_config(data) -> bool:
+    """A config.json that `scemos train` wrote (a resolved config: a task and a step count)."""
+    return isinstance(data, dict) and isinstance(data.get("task"), str) and "total_steps" in data
+
+
 def check_workdir_config(workdir: pathlib.Path, config: ml_collections.ConfigDict, force: bool) -> None:
-    """A workdir remembers its config; resuming with another one is refused unless forced."""
-    if not (workdir / configs.CONFIG_FILENAME).exists():
+    """A workdir remembers its config; resuming with another one is refused unless forced.
+
+    A folder that is not a training workdir scemos made (a config.json it did not write, or its
+    other outputs without one) is refused: training would overwrite those files. A workdir whose
+    run never saved a checkpoint (a start that failed) takes the new config: nothing was trained.
+    """
+    path = workdir / configs.CONFIG_FILENAME
+    if not path.exists():
+        folder_safety.refuse_overwrite([workdir / n for n in TRAIN_OUTPUTS], ours=False,
+                                       what="a training workdir", where=str(workdir))
         return
+    if not is_training_config(folder_safety.read_json_object(path)):
+        raise folder_safety.UnsafeOutput(f"{path}: is not a config that scemos train wrote, so {workdir} is not a "
+                                         f"training workdir; {folder_safety.PICK_ANOTHER} for --workdir")
     old = configs.config_from_workdir(workdir)
     diff = configs.config_differences(old, config)
     if diff and not force:
+        if not saved_steps(workdir):
+            print(f"{workdir}: its earlier run saved no checkpoint; starting afresh with this config",
+                  file=sys.stderr, flush=True)
+            return
         shown = ", ".join(diff[:8]) + (" ..." if len(diff) > 8 else "")
         raise ScemosError(f"{workdir} was trained with a different config (differs in: {shown}); "
                           "use another --workdir, or --force to continue with the new config")
 
 
+def check_keep_checkpoints(config: ml_collections.ConfigDict) -> int:
+    keep = config.get("keep_checkpoints", None)
+    if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
+        raise ScemosError(f"config.keep_checkpoints = {keep!r}: must be a positive integer (how many of the newest "
+                          "checkpoints to keep; the newest is the trained model)")
+    return keep
+
+
 def train(config: ml_collections.ConfigDict, workdir, task: Task, *,
           devices: Sequence[jax.Device] | None = None, force: bool = False,
           progress: bool = True) -> TrainState:
-    """Train `task` for `config.total_steps` updates in `workdir`, resuming if it holds checkpoints."""
+    """Train `task` for `config.total_steps` updates in `workdir`, resuming if it holds checkpoints.
+
+    One process trains in a workdir at a time (folder_safety.folder_lock): a second is refused.
+    """
+    keep = check_keep_checkpoints(config)
     workdir = pathlib.Path(workdir)
-    workdir.mkdir(parents=True, exist_ok=True)
-    check_workdir_config(workdir, config, force)
     is_main = jax.process_index() == 0
-    if is_main:
-        configs.save_config(config, workdir)
+    # Process 0 holds the workdir; the others of a multi-host run write only their checkpoint shards.
+    with folder_safety.folder_lock(workdir) if is_main else contextlib.nullcontext():
+        workdir.mkdir(parents=True, exist_ok=True)
+        check_workdir_config(workdir, config, force)
+        return _train(config, workdir, task, keep, devices, progress, is_main)
+
+
+def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progress: bool,
+           is_main: bool) -> TrainState:
     config_json = configs.config_to_json(config)
 
     total = int(config.total_steps)
@@ -103,7 +145,9 @@ def train(config: ml_collections.ConfigDict, workdir, task: Task, *,
     schedule = learning_rate_schedule(config.optimizer, total)
     tx = make_optimizer(config.optimizer, total)
     state = init_state(config, task, tx, mesh, sample)
-    checkpointer = Checkpointer(workdir, int(config.keep_checkpoints))
+    if is_main:  # only now that the data and the model built: a failed start leaves no config behind
+        configs.save_config(config, workdir)
+    checkpointer = Checkpointer(workdir, keep)
     restored = checkpointer.restore_latest(abstract_like(state), data_iter)
     if restored is not None:
         state = restored

@@ -27,6 +27,7 @@ from scemos_jax.data.types import ACTIONS, MIN_SEQUENCE_FRAMES, SPLITS, Annotati
 from scemos_jax.data.windows import model_frame_count
 from scemos_jax.data.writer import DatasetWriter, ID_PATTERN
 from scemos_jax.errors import DataError
+from scemos_jax.folder_safety import check_apart, check_dataset_target
 from scemos_jax.motion.resample import resample
 from scemos_jax.scene.mesh_io import MESH_SUFFIXES, load_mesh
 from scemos_jax.skeleton import NUM_JOINTS
@@ -104,6 +105,8 @@ def import_joints(src: str, out: str, fps: Optional[float] = None, overwrite: bo
                   progress: bool = True) -> dict:
     """Import the folder `src` into a new dataset `out`; `fps` resamples every sequence to that rate."""
     src = os.path.abspath(os.fspath(src))
+    check_apart(out, {"SRC": src})  # --out SRC --overwrite would delete the source
+    check_dataset_target(out, overwrite)  # before reading every file, not after
     problems: list[str] = []
     joints_dir = os.path.join(src, "joints")
     if not os.path.isdir(joints_dir):

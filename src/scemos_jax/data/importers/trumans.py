@@ -39,7 +39,9 @@ from scemos_jax.data.importers.trumans_report import ImportReport
 from scemos_jax.data.importers.trumans_split import SPLIT_RULES, room_splits
 from scemos_jax.data.types import Annotation
 from scemos_jax.data.writer import DatasetWriter, write_json, write_npz
+from scemos_jax import folder_safety
 from scemos_jax.errors import DataError
+from scemos_jax.folder_safety import check_apart, check_dataset_target, remove_tree, target_lock
 from scemos_jax.io_utils import atomic_path
 
 # Bump when the staged files change meaning, so an old staging folder is never reused.
@@ -88,8 +90,17 @@ def import_trumans(src: str, out: str, options: TrumansOptions = TrumansOptions(
     """Import the TRUMANS folder `src` into a new dataset at `out`; returns a summary dict
     (counts, and `report`: the import report's lines)."""
     out = os.path.abspath(os.fspath(out))
-    if os.path.exists(out) and not options.overwrite:
-        raise DataError(f"{out}: already exists; pass --overwrite to replace it")
+    model = options.smplx_model
+    if model is not None and os.path.isdir(model):  # the file read from it: a DST beside it is fine
+        model = os.path.join(model, f"SMPLX_{options.gender.upper()}.npz")
+    check_apart(out, {"SRC": src, "--smplx-model": model})
+    check_dataset_target(out, options.overwrite)
+    # One importer per DST: the staging folder beside it is shared by resumed runs.
+    with target_lock(out):
+        return _import(src, out, options)
+
+
+def _import(src: str, out: str, options: TrumansOptions) -> dict:
     checked = check_release(src, options)
     release, segments = checked.release, checked.segments
     staging = _staging_folder(out, checked.settings)
@@ -271,11 +282,17 @@ def _staging_folder(out: str, settings: dict) -> str:
             same = False
         if same:
             return staging
+        remove_tree(staging, ours=_is_staging(staging), what="an import staging folder")
         print(f"scemos import-trumans: {staging} was made with other settings; starting over", file=sys.stderr)
-        shutil.rmtree(staging)
     os.makedirs(os.path.join(staging, "segments"))
     _atomic_json(marker, settings)
     return staging
+
+
+def _is_staging(folder: str) -> bool:
+    """Only what `_staging_folder` and `_stage_segment` write (settings.json, segments/<k>.{npz,json}, temporaries)."""
+    return folder_safety.only_names(folder, ["settings.json", ".settings.json.*", "segments",
+                                             "segments/[0-9]*.npz", "segments/[0-9]*.json", "segments/.*.tmp*"])
 
 
 def _atomic_json(path: str, obj) -> None:
