@@ -220,7 +220,7 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
         a1_models = load_models(a1)
         add_row("A1 (scene-agnostic tokenizer)",
                 [generate_cases(a1_models, ds, run, config.generate, progress) for run in runs])
-    notes.append("oracle-goal planner row not run: the planner takes no goal condition yet")
+    notes.append("oracle-goal planner row not run: the evaluation does not yet generate with a goal condition")
     counts = manifest["counts"]
     if counts["target_kept"] < counts["target"]:
         notes.append(f"evaluate.max_cases={ev.max_cases} left out {counts['target'] - counts['target_kept']} of "
