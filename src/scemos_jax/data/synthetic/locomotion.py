@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
+from scipy.ndimage import maximum_filter1d
 
 from scemos_jax.data.synthetic.character import Character
 from scemos_jax.data.synthetic.foot_tracks import foot_tracks
@@ -109,7 +110,10 @@ def animate_steps(char: Character, state: RigParams, steps: list[Step], fps: flo
         d = np.linalg.norm(centre + off[:, [0, 2]] - ankle[:, side, [0, 2]], axis=1)
         reach = np.sqrt(np.maximum((LEG_REACH * char.leg) ** 2 - d ** 2, 0.0))
         cap = np.minimum(cap, ankle[:, side, 1] + reach - hip[1])
-    pelvis_y = np.minimum(smooth(np.minimum(target_y, cap), 0.06 * fps), cap)
+    # Lower the pelvis where a leg would not reach, by a rounded envelope of the shortfall (a
+    # plain min with the cap leaves a V-shaped notch at every step).
+    short = maximum_filter1d(np.maximum(target_y - cap, 0.0), 2 * int(round(0.1 * fps)) + 1, mode="nearest")
+    pelvis_y = np.minimum(target_y - smooth(short, 0.04 * fps), cap)
 
     fwd = np.stack([np.sin(body_yaw), np.cos(body_yaw)], -1)
     swing_of = [np.sum((xz[1 - s] - centre) * fwd, -1) for s in range(2)]  # opposite foot's forward offset
