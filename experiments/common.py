@@ -44,6 +44,7 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.data.bev_spp = 4  # samples per pixel of cached BEV renders
     c.data.cache_heightmaps = False  # True: ray-cast per-frame height maps once in `scemos prepare`
     c.data.bev_size = 224
+    c.data.bev_extent = 8.0  # metres, the overhead view's side (12.5 cm pixels at 64 px)
     c.data.num_workers = 0  # grain worker processes (0: in-process)
     c.data.prefetch = 2
     c.data.shuffle_seed = 0
@@ -63,7 +64,17 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.encoders.bev = "cnn"  # "cnn" (trained with the planner) | "dinov2"
     c.encoders.bev_dim = 768
     c.encoders.bev_checkpoint = ""
+    c.encoders.bev_view = "corner"  # "corner" (the paper's Mitsuba view) | "overhead" (start-centred, heading-up)
     return c
+
+
+def use_overhead_view(data: ml_collections.ConfigDict, encoders: ml_collections.ConfigDict) -> None:
+    """The overhead BEV (docs/scene_sensing.md): a render at every token start (12 capture frames =
+    4 model frames at 30 fps capture, 10 fps model), so any chunk start reads the view of its own
+    first frame, and generation re-captures it every 5 tokens (2 s) instead of once a window."""
+    encoders.bev_view = "overhead"
+    data.bev_capture_stride = 12
+    data.bev_stride = 5
 
 
 def check_variant(arg, variants) -> str:

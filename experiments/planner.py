@@ -87,6 +87,7 @@ def get_config(arg=None):
         c.data.bev_size = 32
         c.encoders.bev_dim = 16
     if variant in ("synthetic", "tiny"):
+        common.use_overhead_view(c.data, c.encoders)  # the paper keeps the corner view
         # supervision that needs the scene (docs/decisions.md); the paper configs keep its recipe
         m.loss.p_drop_both = 0.1
         m.loss.goal_weight = 0.1

@@ -196,3 +196,151 @@ def test_bev_command_on_a_written_dataset(tmp_path):
     assert img.shape == (64, 64, 3) and is_marker(img).sum() > 0 and hue_mask(img, RED).sum() > 0
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".bev.")]
     assert main(["bev", str(data), "scene_000", "--start", "oops", "--out", str(out)]) == 2
+
+
+# ------------------------------------------------------------------ the overhead view (Embree)
+
+from scemos_jax.scene.overhead import OverheadRenderer  # noqa: E402
+
+OV = 64
+
+
+def open_room(side=7.0, extra=()):
+    """A square room [-side/2, side/2]² without a ceiling: grey floor, 2.5 m walls, extra boxes."""
+    grey, h = (0.8, 0.8, 0.78), 2.5
+    half = side / 2
+    parts = [box((0, -0.05, 0), (side, 0.1, side), grey),
+             box((-half - 0.05, h / 2, 0), (0.1, h, side + 0.2), grey), box((half + 0.05, h / 2, 0), (0.1, h, side + 0.2), grey),
+             box((0, h / 2, -half - 0.05), (side, h, 0.1), grey), box((0, h / 2, half + 0.05), (side, h, 0.1), grey)]
+    return trimesh.util.concatenate(parts + [box(*b) for b in extra])
+
+
+def differing(a, b, levels=2):
+    return (np.abs(a.astype(int) - b.astype(int)).max(axis=-1) > levels).mean()
+
+
+@pytest.fixture(scope="session")
+def overhead():
+    # A blue sofa-like box behind-right of a start at (0.5, -0.3), a red table ahead-left: nothing symmetric.
+    return OverheadRenderer(room(with_ceiling=False), size=OV, extent=8.0, spp=4)
+
+
+def test_overhead_turns_with_the_heading(overhead):
+    # Heading-up: turning the body turns the image by the same angle about its centre, and a room
+    # turned by 180° about the start looks like the original seen with the turned heading.
+    start = np.array([0.5, -0.3])
+    for yaw in (0.0, 0.7, -2.2):
+        img = overhead.render(start, yaw)
+        assert differing(overhead.render(start, yaw + np.pi), np.rot90(img, 2)) < 0.01
+        assert differing(overhead.render(start, yaw + np.pi / 2), np.rot90(img, -1)) < 0.01
+        assert differing(img, np.rot90(img, 2)) > 0.1  # the test can fail: the room is not symmetric
+    turned = room(with_ceiling=False)
+    turned.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [0, 1, 0], [start[0], 0, start[1]]))
+    turned_view = OverheadRenderer(turned, size=OV, extent=8.0, spp=4)
+    assert differing(turned_view.render(start, 0.7), overhead.render(start, 0.7 + np.pi)) < 0.01
+
+
+def test_overhead_axes_are_ahead_up_and_left_left():
+    red = ((0.0, 0.4, 2.0), (1.0, 0.8, 1.0), RED)    # 2 m ahead of a start at the origin facing +z
+    blue = ((2.0, 0.4, 0.0), (1.0, 0.8, 1.0), BLUE)  # 2 m to its left (+x)
+    img = OverheadRenderer(open_room(extra=[red, blue]), size=OV, extent=8.0, spp=1).render((0.0, 0.0), 0.0)
+    ys, xs = np.nonzero(hue_mask(img, RED))
+    assert len(ys) > 20 and ys.mean() == pytest.approx(OV / 2 - 2.0 / 8.0 * OV, abs=1) and xs.mean() == pytest.approx(OV / 2, abs=1)
+    ys, xs = np.nonzero(hue_mask(img, BLUE))
+    assert len(ys) > 20 and xs.mean() == pytest.approx(OV / 2 - 2.0 / 8.0 * OV, abs=1) and ys.mean() == pytest.approx(OV / 2, abs=1)
+
+
+def test_overhead_shades_by_height_and_shows_cut_walls():
+    img = OverheadRenderer(open_room(side=6.0), size=OV, extent=8.0, spp=1).render((0.0, 0.0), 0.0).astype(int)
+    # Pixel column c covers the body's right offset ((c + 0.5)/64 · 2 − 1) · 4 m: column 7 is at 3.06 m
+    # to the left, inside the 10 cm wall at 3.0-3.1 m; column 0 is beyond it.
+    floor, wall, outside = img[OV // 2, OV // 2], img[OV // 2, 7], img[OV // 2, 0]
+    # Walls taller than the cut are seen at the cut (full brightness), the floor darker, outside black.
+    assert wall[0] > floor[0] + 40 and outside.max() == 0
+
+
+def test_overhead_room_fills_most_of_the_image():
+    # A 7 m room, the start in its middle: the 8 m view is (7.2 / 8)² ≈ 81 % room; the corner view of
+    # the same room and start (Mitsuba, the whole box in a perspective frame) covers far less.
+    scene = open_room(side=7.0, extra=[((1.5, 0.4, 1.0), (1.0, 0.8, 1.0), RED)])
+    top = OverheadRenderer(scene, size=OV, extent=8.0, spp=1).render((0.2, -0.1), 0.4)
+    fill = (top.max(axis=-1) > 0).mean()
+    assert fill == pytest.approx((7.2 / 8.0) ** 2, abs=0.06)
+    corner = render_bev(scene, (0.2, -0.1), 0.4, size=OV, spp=1, variant="scalar_rgb")
+    assert (corner.max(axis=-1) > 0).mean() < 0.6 * fill
+    assert hue_mask(top, RED).sum() > 1.5 * hue_mask(corner, RED).sum()  # 64 against 36 pixels here
+
+
+def test_overhead_is_deterministic_and_checks_its_inputs(overhead):
+    np.testing.assert_array_equal(overhead.render((0.5, 0.3), 0.7, seed=0), overhead.render((0.5, 0.3), 0.7, seed=9))
+    with pytest.raises(ScemosError, match="perfect square"):
+        OverheadRenderer(room(), spp=2)
+    with pytest.raises(ScemosError, match="bev_extent"):
+        OverheadRenderer(room(), extent=0.0)
+    with pytest.raises(ScemosError, match="finite"):
+        overhead.render((np.nan, 0.0), 0.0)
+
+
+def test_cache_key_includes_the_view():
+    from ml_collections import ConfigDict
+
+    from scemos_jax.data import cache
+
+    def inputs(**enc_data):
+        c = ConfigDict({"data": {"bev_size": 64, "bev_capture_stride": 12, "bev_spp": 4, "bev_extent": 8.0},
+                        "scene": {"ceiling_cut": 2.0}, "encoders": {"bev_view": "corner"}})
+        for key, value in enc_data.items():
+            block, name = key.split("__")
+            c[block][name] = value
+        return cache.part_inputs(c, "bev", identity="d")
+
+    corner, top = inputs(), inputs(encoders__bev_view="overhead")
+    assert "view" not in corner and "variant" in corner  # the corner key as before the overhead view existed
+    assert top["view"] == "overhead" and top["extent"] == 8.0 and "variant" not in top
+    assert cache.hash_inputs(top) != cache.hash_inputs(inputs(encoders__bev_view="overhead", data__bev_extent=6.0))
+    with pytest.raises(ScemosError, match="encoders.bev_view"):
+        inputs(encoders__bev_view="sideways")
+
+
+def test_generation_recaptures_the_overhead_view_at_the_configured_interval(monkeypatch):
+    """generate() renders each motion's BEV at its current root every data.bev_stride tokens: the
+    poses handed to the renderer are those where the height map of that chunk's first token is read."""
+    import sys
+    import pathlib
+
+    sys.path.insert(0, str(pathlib.Path(__file__).parent))
+    import generate_workdir as gw
+
+    from scemos_jax.generate import generate
+    from scemos_jax.generate.random_models import random_models
+    from scemos_jax.generate.sensing import BatchHeightMaps, BevRenderers
+
+    models = random_models("tiny", text_encoder=gw.HashedTextEncoder())
+    assert models.bev_view == "overhead" and models.bev_every == 5  # experiments/planner.py:tiny
+    renders, maps = [], []
+    real_render, real_sample = BevRenderers.render, BatchHeightMaps.sample
+
+    def spy_render(self, scene_index, xz, yaw, seed=0):
+        assert self.view == "overhead"
+        renders.append((scene_index, *np.asarray(xz, float), float(yaw)))
+        return real_render(self, scene_index, xz, yaw, seed)
+
+    def spy_sample(self, xz, yaw):
+        maps.append(np.concatenate([np.asarray(xz, float), np.asarray(yaw, float)[:, None]], axis=1))
+        return real_sample(self, xz, yaw)
+
+    monkeypatch.setattr(BevRenderers, "render", spy_render)
+    monkeypatch.setattr(BatchHeightMaps, "sample", spy_sample)
+    starts, yaws = np.array([[0.3, -0.2], [-0.5, 0.4]]), np.array([0.2, -1.3])
+    n_tokens = 12
+    generate(models, [open_room(), open_room(side=6.0)], "walk to the table", starts, yaws, frames=4 * n_tokens,
+             seed=0, stop_at_end=False, refine=False)
+    chunk_starts = list(range(0, n_tokens, models.bev_every))  # tokens 0, 5, 10
+    assert len(renders) == 2 * len(chunk_starts) and len(maps) == n_tokens
+    for k, t in enumerate(chunk_starts):
+        for b in range(2):
+            scene_index, x, z, yaw = renders[2 * k + b]
+            assert scene_index == b
+            np.testing.assert_allclose([x, z, yaw], maps[t][b], atol=1e-9)
+    np.testing.assert_allclose(np.array(renders[:2])[:, 1:], np.c_[starts, yaws], atol=1e-9)
+    assert np.abs(maps[10] - maps[0]).max() > 1e-3  # the motions moved: a stale BEV would be caught

@@ -22,7 +22,7 @@ from scemos_jax.models.vqvae import MotionVQVAE  # noqa: E402
 from scemos_jax.motion import MotionOrigin, trajectory_from_features  # noqa: E402
 from scemos_jax.scene.heightmap import HeightMapSampler  # noqa: E402
 
-FRAMES = 40            # 10 tokens: inside one decoder window and one BEV chunk
+FRAMES = 40            # 10 tokens: inside one decoder window (two BEV chunks of the tiny planner's 5)
 TEXTS = ["walk to the sofa", "sit down on it"]
 STARTS = np.array([[4.0, 4.0], [3.0, 5.0]])
 YAWS = np.array([0.3, -1.0])
@@ -147,9 +147,10 @@ _FORWARD = {}
 
 def _full_forward_logits(models, motion, room, text_k=0, drop=False):
     """Planner logits without a cache, for the first chunk: inputs [BOS, z_0, ..., z_{n-2}]."""
-    from scemos_jax.scene.bev import BevRenderer
+    from scemos_jax.scene.bev import make_bev_renderer
 
-    image = BevRenderer(room, size=models.bev_size, ceiling_cut=models.ceiling_cut).render(motion.start, motion.yaw, seed=0)
+    image = make_bev_renderer(room, models.bev_view, size=models.bev_size, ceiling_cut=models.ceiling_cut,
+                              extent=models.bev_extent).render(motion.start, motion.yaw, seed=0)
     text, mask = models.text_encoder.encode([motion.texts[text_k]], max_length=models.text_len)
     n = FRAMES // 8  # the first instruction's tokens
     seq = np.concatenate([[models.codebook_size + 2], motion.tokens[: n - 1]])[None].astype(np.int32)

@@ -1,4 +1,4 @@
-"""`scemos bev DATA SCENE_ID --start X,Z --yaw DEG --out bev.png`: render one BEV image to look at."""
+"""`scemos bev DATA SCENE_ID --start X,Z --yaw DEG --out bev.png [--view overhead]`: render one BEV image to look at."""
 
 from __future__ import annotations
 
@@ -32,7 +32,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--spp", type=int, default=4, help="samples per pixel")
     parser.add_argument("--ceiling-cut", type=float, default=2.0, help="geometry above this y (m) is removed")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--variant", default=None, help="Mitsuba variant (default: best that works here)")
+    parser.add_argument("--variant", default=None, help="Mitsuba variant of the corner view (default: best that works here)")
+    parser.add_argument("--view", default="corner",
+                        help="corner (default): the paper's elevated Mitsuba view; overhead: start-centred, heading-up (Embree)")
+    parser.add_argument("--extent", type=float, default=None,
+                        help="overhead view: the image's side in metres (default 8)")
 
 
 def run(args) -> int:
@@ -46,7 +50,7 @@ def run(args) -> int:
         raise ScemosError(f"--out must be a .png file, got {args.out!r}")
     scene = open_dataset(args.data).scene(args.scene_id)
     image = render_bev(scene, start, math.radians(args.yaw), size=args.size, ceiling_cut=args.ceiling_cut,
-                       spp=args.spp, seed=args.seed, variant=args.variant)
+                       spp=args.spp, seed=args.seed, variant=args.variant, view=args.view, extent=args.extent)
     with atomic_path(args.out) as tmp:
         iio.imwrite(tmp, image, extension=".png")
     print(f"wrote {args.out} ({args.size}x{args.size})")

@@ -25,7 +25,7 @@ from scemos_jax.motion.normalize import NormStats, load_stats
 
 META = "meta.json"
 PARTS = ("motion", "heightmap", "text", "bev", "bevfeat")
-DEFAULT_BEV_CAPTURE_STRIDE = 10  # capture frames between BEV renders (issue 3 §4)
+DEFAULT_BEV_CAPTURE_STRIDE = 10  # capture frames between BEV renders
 DEFAULT_TEXT_LEN = 32
 DEFAULT_BEV_SPP = 4
 BEV_SEED = 0
@@ -87,6 +87,23 @@ def bev_capture_stride(config) -> int:
     return int(_get(config.data, "bev_capture_stride", DEFAULT_BEV_CAPTURE_STRIDE))
 
 
+def bev_view(config) -> dict:
+    """{"view": "corner"} or {"view": "overhead", "extent": metres}: config.encoders.bev_view (a config
+    written before the key existed meant "corner") and, for the overhead view, config.data.bev_extent."""
+    from scemos_jax.scene.bev import BEV_VIEWS
+    from scemos_jax.scene.overhead import DEFAULT_EXTENT
+
+    view = str(_get(config.encoders, "bev_view", "corner"))
+    if view not in BEV_VIEWS:
+        raise ScemosError(f"config.encoders.bev_view must be one of {', '.join(BEV_VIEWS)}, got {view!r}")
+    if view == "corner":
+        return {"view": view}
+    extent = float(_get(config.data, "bev_extent", DEFAULT_EXTENT))
+    if not (extent > 0 and extent < float("inf")):
+        raise ScemosError(f"config.data.bev_extent must be a positive number of metres, got {extent}")
+    return {"view": view, "extent": extent}
+
+
 def text_encoder_spec(config) -> dict:
     """{"kind", "path"} of the config's text encoder (path "" for the bundled MiniLM)."""
     return {"kind": str(config.encoders.text), "path": str(_get(config.encoders, "text_checkpoint", ""))}
@@ -138,10 +155,12 @@ def part_inputs(config, part: str, identity: str | None = None) -> dict:
     if part == "bev":
         from scemos_jax.scene.bev import SAMPLER
 
-        return {**base, "size": int(config.data.bev_size), "ceiling_cut": float(config.scene.ceiling_cut),
-                "capture_stride": bev_capture_stride(config), "variant": mitsuba_variant(),
-                "spp": int(_get(config.data, "bev_spp", DEFAULT_BEV_SPP)), "seed": BEV_SEED,
-                "sampler": SAMPLER}
+        view = bev_view(config)
+        common = {**base, "size": int(config.data.bev_size), "ceiling_cut": float(config.scene.ceiling_cut),
+                  "capture_stride": bev_capture_stride(config), "spp": int(_get(config.data, "bev_spp", DEFAULT_BEV_SPP))}
+        if view["view"] == "corner":  # keyed without the view, so the corner caches made before it stay valid
+            return {**common, "variant": mitsuba_variant(), "seed": BEV_SEED, "sampler": SAMPLER}
+        return {**common, **view, "renderer": "embree-top-surface"}  # no Mitsuba: the same on every machine
     if part == "bevfeat":
         name, digest = _bev_weights(config)
         return {**base, "bev": part_key(config, "bev", identity), "encoder": "dinov2", "name": name, "weights": digest}

@@ -70,16 +70,17 @@ def bev_poses(joints: np.ndarray, stride: int) -> np.ndarray:
     return np.stack([joints[frames, 0, 0], joints[frames, 0, 2], yaw], axis=-1).astype(np.float64)
 
 
-def bev_chunk(root: str, size: int, cut: float, stride: int, spp: int, variant: str, i0: int, i1: int) -> dict:
-    from scemos_jax.scene.bev import BevRenderer
+def bev_chunk(root: str, size: int, cut: float, stride: int, spp: int, variant: str | None, view: str,
+              extent: float | None, i0: int, i1: int) -> dict:
+    from scemos_jax.scene.bev import make_bev_renderer
 
     ds = open_dataset(root)
-    renderers: dict[str, BevRenderer] = {}
+    renderers: dict = {}
     images, poses, counts = [], [], []
     for s in list(ds.sequences())[i0:i1]:
         if s.scene_id not in renderers:
-            renderers[s.scene_id] = BevRenderer(ds.scene(s.scene_id), size=size, ceiling_cut=cut, spp=spp,
-                                                variant=variant)
+            renderers[s.scene_id] = make_bev_renderer(ds.scene(s.scene_id), view, size=size, ceiling_cut=cut, spp=spp,
+                                                      variant=variant, extent=extent)
         p = bev_poses(np.asarray(s.joints), stride)
         images += [renderers[s.scene_id].render(q[:2], float(q[2]), seed=cache.BEV_SEED) for q in p]
         poses.append(p)
@@ -159,7 +160,8 @@ def build_text(config, directory: str, inputs: dict, workers: int, progress: boo
 def build_bev(config, directory: str, inputs: dict, workers: int, progress: bool) -> None:
     root = str(config.data.root)
     ds = open_dataset(root)
-    args = (root, inputs["size"], inputs["ceiling_cut"], inputs["capture_stride"], inputs["spp"], inputs["variant"])
+    args = (root, inputs["size"], inputs["ceiling_cut"], inputs["capture_stride"], inputs["spp"], inputs.get("variant"),
+            inputs.get("view", "corner"), inputs.get("extent"))
     paths = chunked.build_chunks(directory, len(ds), BEV_CHUNK, bev_chunk, args, "BEV renders", workers, progress)
     chunked.assemble(directory, paths, ["images", "poses"])
     records, offset = _sequence_records(ds), 0

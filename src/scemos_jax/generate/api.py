@@ -204,7 +204,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     uses_maps = models.vqvae.scene_repr != "none"
     heights = (BatchHeightMaps(distinct, scene_of, models.grid, models.radius, models.ceiling_cut)
                if uses_maps else None)
-    renderers = BevRenderers(bev_distinct, models.bev_size, models.ceiling_cut)
+    renderers = BevRenderers(bev_distinct, models.bev_size, models.ceiling_cut, models.bev_view, models.bev_extent)
     encode_bev = None if models.image_encoder is None else models.image_encoder.encode
     loop = get_loop(models, sampling, b, bev_every, no_cache, no_stream)
     try:

@@ -41,7 +41,8 @@ class Models:
     image_encoder: `.encode(uint8 (B, S, S, 3)) -> (B, 49, D)` when the planner takes features, None
     when it has its own BEV CNN. fps: model frame rate; grid, radius, ceiling_cut: height maps;
     window_tokens: decoder window; context_tokens: planner context length; bev_every: tokens
-    between BEV re-captures; sampling: the planner config's defaults.
+    between BEV re-captures; bev_view, bev_extent: the BEV the planner was trained on ("corner" |
+    "overhead", the overhead side in metres); sampling: the planner config's defaults.
     """
 
     vqvae: Any
@@ -59,6 +60,8 @@ class Models:
     ceiling_cut: float = 2.0
     text_len: int = 32
     bev_size: int = 224
+    bev_view: str = "corner"
+    bev_extent: float = 8.0  # scene.overhead.DEFAULT_EXTENT
     window_tokens: int = 20
     context_tokens: int = 19
     bev_every: int = 20
@@ -201,11 +204,19 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
         fps=float(vq_cfg.data.fps), grid=int(vq_cfg.scene.grid), radius=float(vq_cfg.scene.radius),
         ceiling_cut=float(vq_cfg.scene.ceiling_cut), text_len=int(data.get("text_len", 32)),
         bev_size=int(data.bev_size), window_tokens=window, context_tokens=max(seq - 1 - window, 0),
-        bev_every=int(data.get("bev_stride", window)),
+        bev_every=int(data.get("bev_stride", window)), **bev_view_fields(pl_cfg),
         sampling=dict(sampling.to_dict()) if sampling is not None else {"guidance_scale": 1.0, "temperature": 1.0,
                                                                          "top_k": 0},
         encoders={"text": str(pl_cfg.encoders.text), "bev": str(pl_cfg.encoders.bev)},
         workdir=str(root))
+
+
+def bev_view_fields(config) -> dict:
+    """Models' bev_view / bev_extent fields from a planner config (cache.bev_view reads and checks them)."""
+    from scemos_jax.data import cache
+
+    view = cache.bev_view(config)
+    return {"bev_view": view["view"], **({"bev_extent": view["extent"]} if "extent" in view else {})}
 
 
 def models_summary(models: Models) -> str:

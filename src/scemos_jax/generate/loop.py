@@ -1,7 +1,8 @@
-"""The recursive inference loop (DESIGN §1, §7; issue 5 §2), B motions advancing together.
+"""The recursive inference loop, B motions advancing together.
 
-Per instruction k and per chunk of at most `bev_every` tokens:
-  1. BEV: render each motion's scene aimed at its CURRENT root and heading (Mitsuba), encode it
+Per instruction k and per chunk of at most `bev_every` tokens (the planner config's data.bev_stride):
+  1. BEV: render each motion's scene at its CURRENT root and heading (the configured view: the
+     corner view by Mitsuba, or the overhead view cast with Embree), so no chunk reads a stale one; encode it
      (the planner's BEV CNN, or DINOv2 features), and run the condition prefix [text_k | BEV] once
      into the planner's key/value cache (2B rows with guidance: conditional and both-dropped).
   2. Context: feed the motion's last `context_tokens` tokens (the same count for the whole batch:

@@ -8,7 +8,7 @@ import jax
 import numpy as np
 
 from scemos_jax.configs import load_config
-from scemos_jax.generate.load import Models
+from scemos_jax.generate.load import Models, bev_view_fields
 from scemos_jax.motion.layout import FEATURE_DIM
 from scemos_jax.motion.normalize import NormStats
 
@@ -75,6 +75,6 @@ def random_models(variant: str = "paper", text_encoder=None, seed: int = 0) -> M
         fps=float(vq_cfg.data.fps), grid=int(vq_cfg.scene.grid), radius=float(vq_cfg.scene.radius),
         ceiling_cut=float(vq_cfg.scene.ceiling_cut), text_len=int(data.text_len), bev_size=int(data.bev_size),
         window_tokens=window, context_tokens=int(data.sequence_tokens) - 1 - window,
-        bev_every=int(data.bev_stride), sampling=dict(pl_cfg.sampling.to_dict()),
+        bev_every=int(data.bev_stride), sampling=dict(pl_cfg.sampling.to_dict()), **bev_view_fields(pl_cfg),
         encoders={"text": str(pl_cfg.encoders.text), "bev": str(pl_cfg.encoders.bev), "pretrained_weights": False},
         workdir=f"random:{variant}")

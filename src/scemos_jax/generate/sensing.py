@@ -4,7 +4,7 @@
 side by side on a floor-plane grid (each shifted in x, z only, so heights are unchanged) in one
 ray-casting scene; a cell whose centre lies outside its own scene's footprint is set to 0.0 (a miss),
 which is exactly what the scene alone would give there, so a ray can never hit a neighbour.
-`BevRenderers` keeps one Mitsuba renderer per scene.
+`BevRenderers` keeps one BEV renderer (the configured view) per scene.
 """
 
 from __future__ import annotations
@@ -74,17 +74,20 @@ class BatchHeightMaps:
 
 
 class BevRenderers:
-    """One `BevRenderer` per distinct scene, built on first use."""
+    """One BEV renderer of `view` ("corner" | "overhead", extent: the overhead side in metres) per
+    distinct scene, built on first use."""
 
-    def __init__(self, scenes: Sequence[Any], size: int, ceiling_cut: float):
+    def __init__(self, scenes: Sequence[Any], size: int, ceiling_cut: float, view: str = "corner",
+                 extent: float | None = None):
         self.scenes, self.size, self.ceiling_cut = list(scenes), int(size), float(ceiling_cut)
+        self.view, self.extent = str(view), extent
         self._renderers: dict[int, Any] = {}
 
     def render(self, scene_index: int, xz: Any, yaw: float, seed: int = 0) -> np.ndarray:
-        """uint8 (S, S, 3) BEV of scene `scene_index` aimed at root xz (2,) with heading yaw (radians)."""
-        from scemos_jax.scene.bev import BevRenderer
+        """uint8 (S, S, 3) BEV of scene `scene_index` for root xz (2,) with heading yaw (radians)."""
+        from scemos_jax.scene.bev import make_bev_renderer
 
         if scene_index not in self._renderers:
-            self._renderers[scene_index] = BevRenderer(self.scenes[scene_index], size=self.size,
-                                                       ceiling_cut=self.ceiling_cut)
+            self._renderers[scene_index] = make_bev_renderer(self.scenes[scene_index], self.view, size=self.size,
+                                                             ceiling_cut=self.ceiling_cut, extent=self.extent)
         return self._renderers[scene_index].render(np.asarray(xz, np.float64), float(yaw), seed=seed)

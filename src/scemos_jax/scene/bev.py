@@ -1,4 +1,5 @@
-"""Bird's-eye-view RGB renders of a scene with Mitsuba 3 (DESIGN §3), the character's start marked.
+"""Bird's-eye-view RGB renders of a scene: the corner view (Mitsuba 3, the start marked), and
+`make_bev_renderer`, which picks the view a config names ("corner" here, "overhead" in overhead.py).
 
 Camera rule: of the four corners of the scene's bounding box in (x, z), take the one farthest from
 the start; the eye sits beyond it (pushed out by 10 % of the corner's distance from the box centre)
@@ -37,6 +38,7 @@ AMBIENT = 0.45
 SUN_IRRADIANCE = 1.9
 SUN_DIRECTION = (0.35, -1.0, 0.25)
 SAMPLER = "stratified-centres"  # recorded with cached BEVs: renders made otherwise are not reused
+BEV_VIEWS = ("corner", "overhead")  # encoders.bev_view
 
 
 def clip_below(vertices: np.ndarray, faces: np.ndarray, cut: float) -> tuple[np.ndarray, np.ndarray]:
@@ -159,17 +161,23 @@ class BevRenderer:
             "bsdf": mi.load_dict({"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}}),
             "emitter": _camera_only_emitter(mi, np.asarray(MARKER_RGB)),
         })
+        sensor = {"type": "perspective", "fov": fov, "fov_axis": "x",
+                  "to_world": mi.ScalarTransform4f().look_at(origin=eye.tolist(), target=target.tolist(), up=[0, 1, 0])}
+        return self.render_through(sensor, {"marker": marker}, seed)
+
+    def render_through(self, sensor: dict, extra_shapes: dict, seed: int = 0) -> np.ndarray:
+        """The prepared scene (plus `extra_shapes`) seen by a Mitsuba sensor dict without film and
+        sampler (this renderer's are added): uint8 (size, size, 3). Other cameras use it to compare."""
+        mi = self._mi
+        mi.set_variant(self.variant)
+        sensor = {**sensor,
+                  "film": {"type": "hdrfilm", "width": self.size, "height": self.size, "rfilter": {"type": "box"},
+                           "pixel_format": "rgb"},
+                  "sampler": {"type": "stratified", "sample_count": self.spp, "jitter": False}}
         scene = mi.load_dict({
             "type": "scene",
             "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
-            "sensor": {
-                "type": "perspective", "fov": fov, "fov_axis": "x",
-                "to_world": mi.ScalarTransform4f().look_at(origin=eye.tolist(), target=target.tolist(), up=[0, 1, 0]),
-                "film": {"type": "hdrfilm", "width": self.size, "height": self.size, "rfilter": {"type": "box"},
-                         "pixel_format": "rgb"},
-                "sampler": {"type": "stratified", "sample_count": self.spp, "jitter": False},
-            },
-            "sun": self._sun, "marker": marker, **self._shapes,
+            "sensor": sensor, "sun": self._sun, **extra_shapes, **self._shapes,
         })
         linear = np.asarray(mi.render(scene, seed=int(seed), spp=self.spp), np.float64)[..., :3]
         return np.clip(np.round(linear_to_srgb(linear) * 255.0), 0, 255).astype(np.uint8)
@@ -191,8 +199,23 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
 
 
+def make_bev_renderer(scene: Any, view: str = "corner", size: int = 224, ceiling_cut: float = 2.0, spp: int = 4,
+                      variant: str | None = None, extent: float | None = None):
+    """The renderer of `view` for one scene; either has `.render(start_xz, start_yaw, seed) -> uint8 (S, S, 3)`.
+    variant: the corner view's Mitsuba variant. extent: the overhead view's side in metres."""
+    if view == "corner":
+        return BevRenderer(scene, size=size, ceiling_cut=ceiling_cut, spp=spp, variant=variant)
+    if view == "overhead":
+        from scemos_jax.scene.overhead import DEFAULT_EXTENT, OverheadRenderer
+
+        return OverheadRenderer(scene, size=size, ceiling_cut=ceiling_cut, spp=spp,
+                                extent=DEFAULT_EXTENT if extent is None else float(extent))
+    raise ScemosError(f"BEV view must be one of {', '.join(BEV_VIEWS)} (encoders.bev_view, scemos bev --view), got {view!r}")
+
+
 def render_bev(scene: Any, start_xz: Any, start_yaw: float, size: int = 224, ceiling_cut: float = 2.0,
-               spp: int = 4, seed: int = 0, variant: str | None = None) -> np.ndarray:
-    """One BEV render, (size, size, 3) uint8; see `BevRenderer` (reuse one for many starts)."""
-    return BevRenderer(scene, size=size, ceiling_cut=ceiling_cut, spp=spp, variant=variant).render(
-        start_xz, start_yaw, seed=seed)
+               spp: int = 4, seed: int = 0, variant: str | None = None, view: str = "corner",
+               extent: float | None = None) -> np.ndarray:
+    """One BEV render, (size, size, 3) uint8; see `make_bev_renderer` (reuse a renderer for many starts)."""
+    return make_bev_renderer(scene, view, size=size, ceiling_cut=ceiling_cut, spp=spp, variant=variant,
+                             extent=extent).render(start_xz, start_yaw, seed=seed)
