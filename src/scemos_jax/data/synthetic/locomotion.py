@@ -93,13 +93,13 @@ def animate_steps(char: Character, state: RigParams, steps: list[Step], fps: flo
     tr = foot_tracks(char, feet, steps, t, starts, step_time, swing, clearance, centre)
     ankle, xz, contact = tr.ankle, tr.xz, tr.planted
     body_yaw = smooth(0.5 * (tr.yaw[:, 0] + tr.yaw[:, 1]), 0.12 * fps)
-    # Sideways over the planted foot while the other swings.
-    sway = smooth(contact[0].astype(float) - contact[1].astype(float), 0.1 * fps)
-    left = np.stack([np.cos(body_yaw), -np.sin(body_yaw)], -1)
-    centre = smooth(centre + (SWAY * char.foot_width * sway)[:, None] * left, 0.04 * fps)
     target_y = smooth(0.5 * (tr.ground[0] + tr.ground[1]), 0.12 * fps) + char.standing_pelvis_height()
-
     f0 = 1.0 - min_jerk(t / fade)                              # start offsets fade out over `fade` s
+    # Sideways over the planted foot while the other swings (from 0 at the given state).
+    sway = smooth(contact[0].astype(float) - contact[1].astype(float), 0.1 * fps)
+    sway = sway - sway[0] * f0
+    left = np.stack([np.cos(body_yaw), -np.sin(body_yaw)], -1)
+    centre = centre + (SWAY * char.foot_width * sway)[:, None] * left
     body_yaw = body_yaw + (state.yaw[-1] - body_yaw[0]) * f0
     target_y = target_y + (state.pelvis[-1, 1] - target_y[0]) * f0
 
