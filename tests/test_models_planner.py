@@ -30,8 +30,8 @@ def inputs():
 
 
 @functools.lru_cache(maxsize=None)
-def built(bev_encoder="features"):
-    model = MotionPlanner(**TINY, bev_encoder=bev_encoder)
+def built(bev_encoder="features", predict_goal=False):
+    model = MotionPlanner(**TINY, bev_encoder=bev_encoder, predict_goal=predict_goal)
     tokens = jnp.zeros((B, L), jnp.int32)
     bev = jnp.zeros((B, 49, DB)) if bev_encoder == "features" else jnp.zeros((B, 64, 64, 3), jnp.uint8)
     variables = numpy_variables(model, tokens, jnp.zeros((B, LT, DT)), jnp.ones((B, LT), bool), bev)
@@ -185,7 +185,7 @@ def test_paper_sized_planner_and_bev_cnn_run_at_batch_2():
 
 
 def test_goal_head_loss_is_finite_and_falls(inputs):
-    model, variables, _ = built()
+    model, variables, _ = built(predict_goal=True)
     tokens, text, text_mask, bev = inputs
     batch = {"tokens": tokens, "targets": tokens % K, "loss_mask": jnp.ones((B, L)), "text": text,
              "text_mask": text_mask, "bev": bev, "goal": jnp.array([[0.5, 3.0, 6.0], [-1.5, 1.0, 2.0]])}
@@ -210,13 +210,18 @@ def test_goal_head_loss_is_finite_and_falls(inputs):
     assert float(m["goal_err_m"]) < float(m["goal_chance_m"])
 
 
-def test_goal_loss_needs_the_goal_key(inputs):
-    model, variables, _ = built()
+def test_goal_loss_needs_the_goal_key_and_head(inputs):
+    model, variables, apply = built(predict_goal=True)
     tokens, text, text_mask, bev = inputs
     batch = {"tokens": tokens, "targets": tokens % K, "loss_mask": jnp.ones((B, L)), "text": text,
              "text_mask": text_mask, "bev": bev}
     with pytest.raises(ScemosError, match="goal"):
         planner_loss(model, variables, batch, jax.random.key(0), False, goal_weight=0.5)
+    plain, plain_vars, plain_apply = built()
+    with pytest.raises(ScemosError, match="predict_goal"):
+        planner_loss(plain, plain_vars, {**batch, "goal": jnp.zeros((B, 3))}, jax.random.key(0), False, goal_weight=0.5)
+    # its parameters exist only when the planner is built with it (older checkpoints still restore)
+    assert "goal_head" in variables["params"] and "goal_head" not in plain_vars["params"]
 
 
 def test_joint_drops_train_the_branch_guidance_subtracts():

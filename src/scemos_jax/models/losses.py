@@ -133,6 +133,8 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
     _require(batch, ("tokens", "targets", "loss_mask", "text", "text_mask"), "planner")
     if goal_weight > 0:
         _require(batch, ("goal",), "planner (loss.goal_weight > 0)")
+        if not getattr(model, "predict_goal", False):
+            raise ScemosError("planner loss.goal_weight > 0 needs a planner built with predict_goal=True")
     bev = batch["bev_image"] if model.bev_encoder == "cnn" else batch.get("bev")
     if bev is None:
         raise ScemosError(f"planner batch needs {'bev_image' if model.bev_encoder == 'cnn' else 'bev'}")
@@ -147,9 +149,11 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
         drop_text = drop_bev = zeros
     goal = batch.get("goal")
     goal_xz = goal[:, :2] if getattr(model, "oracle_goal", False) and goal is not None else None
-    logits, goal_pred = model.apply(variables, batch["tokens"], batch["text"], batch["text_mask"], bev, drop_text,
-                                    drop_bev, train=train, goal_xz=goal_xz, return_goal=True,
-                                    rngs={"dropout": rng_dropout} if train else None)
+    with_goal = bool(getattr(model, "predict_goal", False))
+    out = model.apply(variables, batch["tokens"], batch["text"], batch["text_mask"], bev, drop_text, drop_bev,
+                      train=train, goal_xz=goal_xz, return_goal=with_goal,
+                      rngs={"dropout": rng_dropout} if train else None)
+    logits, goal_pred = out if with_goal else (out, None)
     mask = batch["loss_mask"].astype(jnp.float32)
     targets = jnp.where(mask > 0, batch["targets"], 0)  # PAD targets are out of the head's range
     ce = optax.softmax_cross_entropy_with_integer_labels(logits, targets)
@@ -158,7 +162,7 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
     acc = ((jnp.argmax(logits, -1) == targets) * mask).sum() / denom
     metrics = {"ce": ce_loss, "accuracy": acc, "tokens": mask.sum()}
     loss = ce_loss
-    if goal is not None:
+    if goal is not None and with_goal:
         goal = goal.astype(jnp.float32)
         keep = (~drop_text & ~drop_bev).astype(jnp.float32) * batch.get("weight", jnp.ones((b,), jnp.float32))
         goal_loss = (smooth_l1(goal_pred - goal).mean(-1) * keep).sum() / jnp.maximum(keep.sum(), 1.0)

@@ -11,9 +11,9 @@ embedding + Dense([text pooled over its mask ; BEV pooled]). Classifier-free gui
 `drop_bev` (B,) bool replace a sample's projected text by one learned null token (mask [1, 0, ...])
 and its BEV patches (and the oracle goal) by learned null embeddings.
 
-Goal head: Dense over the prefix's last-layer outputs pooled over its valid entries -> (B, 3), where
-the span ends in the body frame of the chunk start (left, forward metres) and its remaining length
-(seconds); an auxiliary target that needs the scene (`return_goal=True`).
+Goal head (`predict_goal=True`): Dense over the prefix's last-layer outputs pooled over its valid
+entries -> (B, 3), where the span ends in the body frame of the chunk start (left, forward metres)
+and its remaining length (seconds); an auxiliary target that needs the scene (`return_goal=True`).
 Oracle goal (`oracle_goal=True`): the target's body-frame (left, forward) metres `goal_xz` (B, 2)
 enter as one extra prefix token, a reference planner that is told where to go.
 """
@@ -77,6 +77,7 @@ class MotionPlanner(nn.Module):
     bev_cnn_widths: tuple[int, ...] = (32, 64, 128, 256, 256)
     bev_cnn_dim: int = 256
     oracle_goal: bool = False           # the target's body-frame (x, z) as an extra prefix token
+    predict_goal: bool = False          # the auxiliary goal head (off: checkpoints without it load)
 
     def setup(self):
         if self.bev_encoder not in BEV_ENCODERS:
@@ -99,7 +100,8 @@ class MotionPlanner(nn.Module):
                        for _ in range(self.num_layers)]
         self.final_norm = nn.LayerNorm()
         self.head = nn.Dense(self.codebook_size + 1)
-        self.goal_head = nn.Dense(GOAL_DIM)
+        if self.predict_goal:
+            self.goal_head = nn.Dense(GOAL_DIM)
         if self.oracle_goal:
             self.goal_proj = nn.Dense(self.width)
             self.null_goal = self.param("null_goal", init, (self.width,))
@@ -152,6 +154,8 @@ class MotionPlanner(nn.Module):
         and with return_goal the goal head's (B, 3) (left m, forward m, seconds) as a second output."""
         if tokens.ndim != 2 or tokens.shape[1] > self.max_len:
             raise ScemosError(f"tokens must be (B, L) with L <= max_len={self.max_len}; got {tuple(tokens.shape)}")
+        if return_goal and not self.predict_goal:
+            raise ScemosError("this planner has no goal head (model.loss.goal_weight = 0 when it was built)")
         prefix, valid, cond = self._conditions(text, text_mask, bev, drop_text, drop_bev, goal_xz)
         b, p = valid.shape
         n = tokens.shape[1]
@@ -165,6 +169,8 @@ class MotionPlanner(nn.Module):
             x = block(x, mask, train)
         h = self.final_norm(x)
         logits = self.head(h[:, p:]).astype(jnp.float32)
+        if not self.predict_goal:
+            return logits
         w = valid.astype(jnp.float32)[..., None]
         goal = self.goal_head((h[:, :p] * w).sum(1) / jnp.maximum(w.sum(1), 1.0)).astype(jnp.float32)
         return (logits, goal) if return_goal else logits

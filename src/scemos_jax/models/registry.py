@@ -28,7 +28,7 @@ SCENE_KEYS = {"repr": "scene_repr", "fusion": "scene_fusion", "grid": "scene_gri
               "voxel_widths": "scene_voxel_widths", "fusion_heads": "fusion_heads"}
 PLANNER_KEYS = {k: k for k in ("codebook_size", "width", "num_layers", "num_heads", "mlp_ratio", "dropout",
                                "max_len", "num_bev_tokens", "bev_encoder", "bev_cnn_widths", "bev_cnn_dim",
-                               "oracle_goal")}
+                               "oracle_goal", "predict_goal")}
 REFINER_KEYS = {k: k for k in ("width", "num_stacks", "depth", "dilation_growth", "norm", "act", "causal",
                                "use_root_height")}
 EVALUATOR_KEYS = {k: k for k in ("input_dim", "width", "num_layers", "num_heads", "embed_dim", "dropout",

@@ -13,6 +13,8 @@ from scemos_jax.train.tasks import Task, init_rngs, loss_block, model_block, pip
 def build_model(config):
     block = model_block(config)
     block["bev_encoder"] = "cnn" if config.encoders.bev == "cnn" else "features"
+    # the goal head exists only where it is trained, so planners trained without it still load
+    block["predict_goal"] = float(loss_block(config).get("goal_weight", 0.0) or 0.0) > 0
     return build_planner(block)
 
 
