@@ -136,6 +136,21 @@ def test_turns_are_blended_into_the_first_steps():
     assert np.degrees(BLEND_TURN) >= 90 and np.degrees(MAX_STEP_TURN) == 45
 
 
+@pytest.mark.parametrize("off_deg, on_the_spot", [(0, False), (90, False), (170, True)])
+def test_walks_turn_on_the_spot_only_for_a_target_behind(off_deg, on_the_spot):
+    from scemos_jax.data.synthetic.sequences import _Builder
+    room = make_room(np.random.default_rng(3), "s")
+    free = np.argwhere(room.free.main_component())
+    a, goal = room.free.to_world(free[0])[0], room.free.to_world(free[-1])[0]
+    path = plan_path(room.free, a, goal)
+    d = path[6] - path[0]
+    b = _Builder(room, make_character(1.70), np.random.default_rng(0), FPS)
+    b.add(standing_params(b.char, a, float(np.arctan2(d[0], d[1])) + np.radians(off_deg)))
+    b.walk_to(goal)
+    assert len(b.parts) == (3 if on_the_spot else 2)              # [start, (turn,) walk]
+    assert b.walked(1, b.n)
+
+
 def test_seat_height_changes_the_sitting_pose():
     char = make_character(1.70)
     low = act.solve_seat(char, (0.0, 0.0), 0.0, 0.38, 0.6)
