@@ -1,11 +1,10 @@
 """Gait figures of a motion and the ranges a person's walk falls in (docs/synthetic_motions.md).
 
 Everything is measured from the joints alone, so the same figures describe any dataset. A foot is
-planted while its ankle or its toe joint is still (slower than STANCE_SPEED: the toe stays
-down while the heel rises, the heel comes down first); a stride runs from one
-foot's strike to its next; a stride counts as walking when the pelvis, averaged over half a
-second, moves faster than WALK_SPEED all through it (the steady part of a walk, not its first
-and last steps).
+planted while its ankle or its toe joint is still (slower than STANCE_SPEED: the toe stays down
+while the heel rises, the heel comes down first); a stride runs from one foot's strike to its
+next; a stride counts as walking when the pelvis, averaged over half a second, moves faster than
+WALK_SPEED all through it (the steady part of a walk, not its first and last steps).
 """
 
 from __future__ import annotations
