@@ -59,6 +59,9 @@ def test_report_has_the_tables(pipeline_run):
     assert report["mitsuba_variant"] == select_variant(None)
     assert {"mpjpe_mm", "mpjve_mm"} <= set(next(iter(report["table2"].values())))
     assert "| SceMoS |" in (work / "report.md").read_text()
+    scemos = report["table1"]["SceMoS"]
+    assert 0.0 <= scemos["r_precision_top1"] <= scemos["r_precision_top2"] <= scemos["r_precision_top3"] <= 1.0
+    assert scemos["mm_dist"] > 0 and "Text-to-motion metrics" in (work / "report.md").read_text()
 
 
 def test_generate_writes_motion_and_bvh(pipeline_run, tmp_path):

@@ -16,7 +16,7 @@ from scemos_jax.evaluate.manifest import build_manifest
 from scemos_jax.evaluate.report import write_report
 from scemos_jax.evaluate.case_scores import stratified
 from scemos_jax.evaluate.runner import (TABLE1_METRICS, SceneCache, ground_truth_motions, score_cases, score_row,
-                                       teacher_cases)
+                                       teacher_cases, text_motion_scores)
 
 
 @pytest.fixture(scope="session")
@@ -46,6 +46,27 @@ def test_row_has_exactly_the_metric_names(scored):
     # c_walk's straight line crosses the 0.75 m table of the fixture room: its legs go through it
     assert 0.0 < row["penetration_mean_cm"] < row["penetration_max_cm"] <= 75.0
     assert row["counts"]["cases"] == 4
+
+
+def test_text_motion_scores_of_a_row():
+    # Motions embedded exactly on their texts: perfect retrieval, zero MM-Dist; two seeds 0.6 apart.
+    text = np.eye(4)
+    second = text + np.array([0.6, 0.0, 0.0, 0.0])
+    scores = text_motion_scores([text, second], text, seed=0)
+    assert scores["r_precision_top1"] == 1.0 and scores["r_precision_top3"] == 1.0
+    assert scores["mm_dist"] == 0.0 and scores["multimodality"] == pytest.approx(0.6)
+    assert text_motion_scores([text], text, seed=0)["multimodality"] is None  # one seed: no MultiModality
+
+
+def test_texts_embed_with_the_evaluator(scored):
+    base = scored[0]
+    from generate_workdir import HashedTextEncoder
+
+    embedder = MotionEmbedder(base / "evaluator", walking_stats())
+    emb = embedder.embed_texts(["walk to the bed", "sit down", "walk to the bed"], HashedTextEncoder(dim=384))
+    assert emb.shape[0] == 3 and np.allclose(np.linalg.norm(emb, axis=1), 1.0, atol=1e-5)  # unit vectors
+    np.testing.assert_allclose(emb[0], emb[2], atol=1e-6)
+    assert not np.allclose(emb[0], emb[1])
 
 
 def test_report_files(scored):

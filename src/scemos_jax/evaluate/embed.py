@@ -1,4 +1,5 @@
-"""Motion embeddings from the trained evaluator (W/evaluator), the features behind FID and diversity."""
+"""Embeddings from the trained evaluator (W/evaluator): motions (behind FID, diversity and the
+text-to-motion metrics) and texts (behind R-precision and MM-Dist)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,20 @@ class MotionEmbedder:
         self.mean, self.std = np.asarray(stats.mean, np.float32), np.asarray(stats.std, np.float32)
         params = {"params": variables["params"]}
         self._encode = jax.jit(lambda x, m: self.model.apply(params, x, m, method=self.model.encode_motion))
+        self._encode_text = jax.jit(lambda t, m: self.model.apply(params, t, m, method=self.model.encode_text))
+        self.text_len = int(self.config.data.text_len)
+
+    def embed_texts(self, texts, text_encoder, batch: int = 32) -> np.ndarray:
+        """(N, embed_dim) text embeddings; `text_encoder` must be the one the evaluator was trained on."""
+        features, mask = text_encoder.encode(list(texts), self.text_len)
+        out = []
+        for i in range(0, len(features), batch):  # fixed batch shape: one compile
+            t, m = features[i:i + batch], mask[i:i + batch]
+            fill = batch - len(t)
+            t = np.concatenate([t, np.zeros((fill,) + t.shape[1:], np.float32)])
+            m = np.concatenate([m, np.ones((fill, m.shape[1]), bool)])
+            out.append(np.asarray(self._encode_text(t, m))[:batch - fill])
+        return np.concatenate(out).astype(np.float64)
 
     def embed(self, motions, fps: float, batch: int = 32) -> np.ndarray:
         rows, masks = [], []

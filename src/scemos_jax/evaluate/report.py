@@ -13,6 +13,8 @@ TABLE1 = (("fid", "FID ↓"), ("diversity", "Div →"), ("pfc", "PFC ↓"), ("fo
           ("contact", "Contact ↑"), ("goal_reach", "Goal ↑"), ("on_target", "On target ↑"),
           ("penetration_mean_cm", "Pen. mean cm ↓"), ("penetration_max_cm", "Pen. max cm ↓"),
           ("collision_share", "Collision ↓"))
+TEXT_MOTION = (("r_precision_top1", "R-prec. top-1 ↑"), ("r_precision_top2", "top-2 ↑"),
+               ("r_precision_top3", "top-3 ↑"), ("mm_dist", "MM-Dist ↓"), ("multimodality", "MModality ↑"))
 STRATA_COLUMNS = (("goal_reach", "Goal ↑"), ("on_target", "On target ↑"), ("contact", "Contact ↑"),
                   ("collision_share", "Collision ↓"), ("penetration_mean_cm", "Pen. mean cm ↓"))
 TABLE2 = (("mpjpe_mm", "MPJPE mm ↓"), ("mpjve_mm", "MPJVE mm ↓"), ("penetration_mean_cm", "Pen. mean cm ↓"),
@@ -79,6 +81,11 @@ def markdown(report: dict) -> str:
     lines += _table(report["table1"], TABLE1)
     lines += ["", "The ground-truth row's FID is between its two halves (even / odd cases): the sampling noise "
               "floor. Sampled rows: the first seed. Definitions: docs/metrics.md.", ""]
+    if any("r_precision_top1" in row for row in report["table1"].values()):
+        lines += ["## Text-to-motion metrics (as in the text-to-motion literature)", ""]
+        lines += _table({k: v for k, v in report["table1"].items() if "r_precision_top1" in v}, TEXT_MOTION)
+        lines += ["", "R-precision in pools of 32 cases (each case's first instruction); MultiModality over the "
+                  "paired seeds of a case ('–' with one seed).", ""]
     lines += _strata(report)
     lines += ["## Table 2: tokenizer reconstruction (test split)", ""]
     lines += _table(report["table2"], TABLE2)

@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 from tqdm import tqdm
 
-from scemos_jax.evaluate import case_scores, metrics
+from scemos_jax.evaluate import case_scores, metrics, text_motion
 from scemos_jax.evaluate.cases import contact_spec, goal_spec, on_target_spec
 from scemos_jax.evaluate.manifest import manifest_for
 from scemos_jax.evaluate.report import write_report
@@ -130,9 +130,21 @@ def score_cases(motions: list, cases: list, scenes: SceneCache, fps: float) -> l
     return [case_scores.score_case(m, fps, scenes.inputs(c), scenes.sdf(c["scene"])) for m, c in zip(motions, cases)]
 
 
-def score_row(motions: list, scores: list, reference_emb, embedder, fps: float, self_reference: bool = False) -> dict:
+def text_motion_scores(emb_per_seed: list[np.ndarray], text_emb: np.ndarray | None, seed: int) -> dict:
+    """R-precision (top-1/2/3), MM-Dist (first seed's motions against their texts) and MultiModality
+    (motions of one case across its paired seeds; None with a single seed)."""
+    if text_emb is None or len(text_emb) < 2:
+        return {}
+    r = text_motion.r_precision(emb_per_seed[0], text_emb, seed=seed)
+    groups = [np.stack([e[i] for e in emb_per_seed]) for i in range(len(text_emb))]
+    return {**{f"r_precision_{k}": v for k, v in r.items()}, "mm_dist": text_motion.mm_dist(emb_per_seed[0], text_emb),
+            "multimodality": text_motion.multimodality(groups, seed=seed) if len(emb_per_seed) > 1 else None}
+
+
+def score_row(motions: list, scores: list, reference_emb, embedder, fps: float, self_reference: bool = False,
+              emb=None) -> dict:
     """Table 1 metrics of one method's motions (one per case) and their score_cases."""
-    emb = embedder.embed(motions, fps)
+    emb = embedder.embed(motions, fps) if emb is None else emb
     if self_reference:  # the ground-truth row: FID between its two halves (the sampling noise floor)
         fid = metrics.fid(emb[0::2], emb[1::2]) if len(emb) >= 4 else None
     else:  # a Gaussian fit needs two samples on each side
@@ -186,12 +198,17 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
 
     def add_row(name: str, motions_per_seed: list, self_reference: bool = False) -> None:
         per_case[name] = [score_cases(m, cases, scenes, fps) for m in motions_per_seed]
-        rows[name] = score_row(motions_per_seed[0], per_case[name][0], gt_emb, embedder, fps, self_reference)
+        emb = [embedder.embed(m, fps) for m in motions_per_seed]
+        rows[name] = {**score_row(motions_per_seed[0], per_case[name][0], gt_emb, embedder, fps, self_reference,
+                                  emb=emb[0]),
+                      **text_motion_scores(emb, text_emb, int(ev.seed))}
 
     gt = ground_truth_motions(ds, cases, fps)
     gt_emb = embedder.embed(gt, fps)
-    add_row("ground truth", [gt], self_reference=True)
     models = load_models(w)
+    # The evaluator embeds a motion's first window, which the case's first instruction describes.
+    text_emb = embedder.embed_texts([c["instructions"][0] for c in cases], models.text_encoder)
+    add_row("ground truth", [gt], self_reference=True)
     sampled, unrefined = [], []
     for run in runs:
         unrefined.append([])
