@@ -103,14 +103,6 @@ def check_workdir_config(workdir: pathlib.Path, config: ml_collections.ConfigDic
                           "use another --workdir, or --force to continue with the new config")
 
 
-def check_keep_checkpoints(config: ml_collections.ConfigDict) -> int:
-    keep = config.get("keep_checkpoints", None)
-    if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
-        raise ScemosError(f"config.keep_checkpoints = {keep!r}: must be a positive integer (how many of the newest "
-                          "checkpoints to keep; the newest is the trained model)")
-    return keep
-
-
 def train(config: ml_collections.ConfigDict, workdir, task: Task, *,
           devices: Sequence[jax.Device] | None = None, force: bool = False,
           progress: bool = True) -> TrainState:
@@ -118,7 +110,8 @@ def train(config: ml_collections.ConfigDict, workdir, task: Task, *,
 
     One process trains in a workdir at a time (folder_safety.folder_lock): a second is refused.
     """
-    keep = check_keep_checkpoints(config)
+    configs.validate_config(config)  # what load_config checks, for configs built in Python too
+    keep = int(config.keep_checkpoints)
     workdir = pathlib.Path(workdir)
     is_main = jax.process_index() == 0
     # Process 0 holds the workdir; the others of a multi-host run write only their checkpoint shards.
