@@ -44,11 +44,12 @@ def get_config(arg=None):
     m.loss.p_drop_both = 0.0  # both dropped together: the branch that guidance subtracts
     m.loss.goal_weight = 0.0  # auxiliary goal head (where the span ends, how long it lasts)
     # Training draws of the planner rows (data/pipeline.py): chunk starts inside annotations, rows
-    # started from BOS (context dropped), navigation spans oversampled.
-    c.data.planner = type(c)()
-    c.data.planner.p_inner_start = 0.0
-    c.data.planner.p_bos = 0.0
-    c.data.planner.nav_weight = 1.0
+    # started from BOS (context dropped), navigation spans oversampled. Not under `data`: the data
+    # block feeds the cache and pipeline hashes, and these only change the planner's training.
+    c.rows = type(c)()
+    c.rows.p_inner_start = 0.0
+    c.rows.p_bos = 0.0
+    c.rows.nav_weight = 1.0
     c.sampling = type(c)()
     c.sampling.guidance_scale = 2.5
     c.sampling.temperature = 1.0
@@ -91,7 +92,7 @@ def get_config(arg=None):
         # supervision that needs the scene (docs/decisions.md); the paper configs keep its recipe
         m.loss.p_drop_both = 0.1
         m.loss.goal_weight = 0.1
-        c.data.planner.p_inner_start = 0.5
-        c.data.planner.p_bos = 0.15
-        c.data.planner.nav_weight = 3.0
+        c.rows.p_inner_start = 0.5
+        c.rows.p_bos = 0.15
+        c.rows.nav_weight = 3.0
     return c

@@ -108,8 +108,8 @@ def test_oversampling_repeats_navigation_spans_reproducibly():
 def test_planner_draw_settings_are_checked():
     from ml_collections import ConfigDict
 
-    config = ConfigDict({"data": {"planner": {"p_bos": 0.2}}})
+    config = ConfigDict({"rows": {"p_bos": 0.2}})
     assert planner_data(config) == {"p_inner_start": 0.0, "p_bos": 0.2, "nav_weight": 1.0}
     for bad, match in (({"p_bos": 1.5}, "p_bos"), ({"nav_weight": 0.5}, "nav_weight"), ({"p_boss": 0.1}, "p_boss")):
         with pytest.raises(ScemosError, match=match):
-            planner_data(ConfigDict({"data": {"planner": bad}}))
+            planner_data(ConfigDict({"rows": bad}))

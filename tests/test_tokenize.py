@@ -118,7 +118,7 @@ def test_planner_training_draws_goals_and_resume(tokenized):
 
     root, _, workdir, _ = tokenized
     config = tiny_config("planner", root, f"--config.tokenizer_workdir={workdir}",
-                         "--config.data.planner.p_inner_start=1.0", "--config.data.planner.p_bos=0.3")
+                         "--config.rows.p_inner_start=1.0", "--config.rows.p_bos=0.3")
     config.data.bev_capture_stride = 150
     prepare(config, workers=1, progress=False, log=lambda _: None)
     records, loader = pipeline.make_source(config, "planner", "train")

@@ -7,7 +7,7 @@ with `config.data.shuffle_seed` (reshuffled each epoch), repeated forever, loade
 loader (data/loaders.py) and batched (drop remainder). With `config.data.num_workers > 0` the
 loading runs in that many worker processes (`mp_prefetch`), otherwise in threads of this process.
 `get_state`/`set_state` round-trip: a restored iterator yields exactly the batches that follow.
-Planner records that are navigation spans appear `data.planner.nav_weight` times as often (a
+Planner records that are navigation spans appear `rows.nav_weight` times as often (a
 seeded, fixed repetition of the record list before the shuffle), and each drawn row applies the
 loader's training draws through grain's `random_map` (seeded per element: reproducible, resumable).
 
@@ -51,21 +51,21 @@ def window_records(motion: cache.MotionCache, split: str, window: int, stride: i
     return local
 
 
-PLANNER_DATA = {"p_inner_start": 0.0, "p_bos": 0.0, "nav_weight": 1.0}  # config.data.planner defaults
+PLANNER_DATA = {"p_inner_start": 0.0, "p_bos": 0.0, "nav_weight": 1.0}  # config.rows defaults
 
 
 def planner_data(config) -> dict:
-    """config.data.planner with its defaults (docs/training.md): every value a probability or weight."""
-    block = dict(config.data.get("planner", None) or {})
+    """config.rows (the planner's training draws) with its defaults (docs/training.md)."""
+    block = dict(config.get("rows", None) or {})
     unknown = set(block) - set(PLANNER_DATA)
     if unknown:
-        raise ScemosError(f"config.data.planner: unknown keys {sorted(unknown)}; known: {sorted(PLANNER_DATA)}")
+        raise ScemosError(f"config.rows: unknown keys {sorted(unknown)}; known: {sorted(PLANNER_DATA)}")
     out = {k: float(block.get(k, v)) for k, v in PLANNER_DATA.items()}
     for key in ("p_inner_start", "p_bos"):
         if not 0.0 <= out[key] <= 1.0:
-            raise ScemosError(f"config.data.planner.{key} = {out[key]}: must be a probability in [0, 1]")
+            raise ScemosError(f"config.rows.{key} = {out[key]}: must be a probability in [0, 1]")
     if not out["nav_weight"] >= 1.0:
-        raise ScemosError(f"config.data.planner.nav_weight = {out['nav_weight']}: must be >= 1 (1: no oversampling)")
+        raise ScemosError(f"config.rows.nav_weight = {out['nav_weight']}: must be >= 1 (1: no oversampling)")
     return out
 
 
