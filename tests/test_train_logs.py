@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import shutil
 import sys
 
 import jax
@@ -44,6 +45,31 @@ def test_metrics_jsonl_has_one_record_per_logged_step(toy_run):
     assert int(state.step) == 12
     # The EMA "stats" collection was updated by the loss and carried in the state.
     assert float(np.abs(np.asarray(state.extra["stats"]["mean"])).sum()) > 0
+
+
+def test_logged_metrics_are_the_mean_over_the_interval_and_resume_alike(tmp_path, capsys):
+    # Every step logged vs every 4th: the second run's record at a step is the mean of the first's
+    # over the steps since its previous record (logs at 4, 6 (a checkpoint), 8, 12, 12 is the end).
+    each = train_toy.toy_config(total_steps=12, log_every=1, checkpoint_every=6)
+    train(each, tmp_path / "each", train_toy.make_task(each), progress=False)
+    per_step = {r["step"]: r for r in read_metrics(tmp_path / "each")}
+    sparse = train_toy.toy_config(total_steps=12, log_every=4, checkpoint_every=6)
+    train(sparse, tmp_path / "sparse", train_toy.make_task(sparse), progress=False)
+    records = read_metrics(tmp_path / "sparse")
+    assert [r["step"] for r in records] == [4, 6, 8, 12]
+    previous = 0
+    for r in records:
+        for key in ("loss", "mae", "grad_norm"):
+            expected = np.mean([per_step[s][key] for s in range(previous + 1, r["step"] + 1)])
+            assert r[key] == pytest.approx(expected, rel=1e-5), (r["step"], key)
+        previous = r["step"]
+    # As if killed after the checkpoint at 6 and rerun: the same records (intervals end at checkpoints).
+    shutil.copytree(tmp_path / "sparse", tmp_path / "resumed")
+    shutil.rmtree(tmp_path / "resumed" / "checkpoints" / "12")
+    capsys.readouterr()
+    train(sparse, tmp_path / "resumed", train_toy.make_task(sparse), progress=False)
+    assert "resuming from step 6" in capsys.readouterr().out
+    assert read_metrics(tmp_path / "resumed") == records
 
 
 def test_environment_events_plots_and_config_are_written(toy_run):

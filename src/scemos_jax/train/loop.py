@@ -1,6 +1,8 @@
 """The shared training loop: one jitted step per update, logs, checkpoints, resume, NaN guard.
 
-`train(config, workdir, task)` runs `config.total_steps` updates (steps count from 1). Rerunning
+`train(config, workdir, task)` runs `config.total_steps` updates (steps count from 1). Metrics are
+logged as their mean over the steps since the previous log (every `log_every` steps and at every
+checkpoint), read back from the device only then. Rerunning
 it on the same workdir resumes from the newest intact checkpoint and ends with exactly the
 parameters and logged losses of an uninterrupted run.
 """
@@ -14,6 +16,7 @@ import sys
 from typing import Sequence
 
 import jax
+import jax.numpy as jnp
 import ml_collections
 import optax
 from tqdm import tqdm
@@ -55,6 +58,31 @@ def make_train_step(task: Task, tx: optax.GradientTransformation, schedule, mesh
 
     rep = replicated(mesh)
     return jax.jit(train_step, donate_argnums=(0,), out_shardings=(rep, rep))
+
+
+_add_metrics = jax.jit(lambda total, metrics: jax.tree.map(jnp.add, total, metrics))
+
+
+class MetricsInterval:
+    """Step metrics summed on the device and read back once per interval, as their mean.
+
+    Reading a value back every step would stall an accelerator between steps (the host waits for
+    the step to finish before it can dispatch the next one); adding on the device does not.
+    """
+
+    def __init__(self, last_step: int):
+        self.last_step, self.total, self.count = int(last_step), None, 0
+
+    def add(self, metrics) -> None:
+        self.total = metrics if self.total is None else _add_metrics(self.total, metrics)
+        self.count += 1
+
+    def fetch(self, step: int) -> tuple[dict, int]:
+        """(host means over the steps since the last fetch, the first of those steps); starts anew."""
+        mean = {k: float(v) / self.count for k, v in host_copy(self.total).items()}
+        first = self.last_step + 1
+        self.last_step, self.total, self.count = int(step), None, 0
+        return mean, first
 
 
 def init_state(config, task: Task, tx, mesh, sample_batch) -> TrainState:
@@ -156,6 +184,7 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
 
     bar = tqdm(total=total, initial=start, unit="step", dynamic_ncols=True,
                disable=not (progress and is_main), file=sys.stderr)
+    interval = MetricsInterval(start)
     try:
         for step in range(start + 1, total + 1):
             try:
@@ -163,18 +192,24 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
             except StopIteration:
                 raise ScemosError(f"the {task.name} data stream ended at step {step}; it must repeat") from None
             state, metrics = train_step(state, shard_batch(batch, mesh), rng)
-            loss = float(host_copy(metrics["loss"]))
+            interval.add(metrics)  # stays on the device: no host sync between steps
+            bar.update(1)
+            saving = step % ckpt_every == 0 or step == total
+            if not (saving or step % log_every == 0):
+                continue
+            # An interval ends at every log and every checkpoint step, so a resumed run averages over
+            # the same steps as an uninterrupted one.
+            mean, first = interval.fetch(step)
+            loss = float(mean["loss"])
+            logger.log(step, mean)
             if not math.isfinite(loss):
-                logger.log(step, host_copy(metrics))
                 last = checkpointer.latest_step()
                 where = f"step {last} in {checkpointer.directory}" if last is not None else "none"
-                raise TrainingDiverged(f"loss is {loss} at step {step}; stopped without saving "
+                when = f"at step {step}" if first == step else f"in steps {first}-{step}"
+                raise TrainingDiverged(f"loss is {loss} {when}; stopped without saving "
                                        f"(last good checkpoint: {where})")
-            if step % log_every == 0 or step == total:
-                logger.log(step, host_copy(metrics))
-            bar.update(1)
             bar.set_postfix(loss=f"{loss:.4g}", refresh=False)
-            if step % ckpt_every == 0 or step == total:
+            if saving:
                 if not bool(host_copy(all_finite(state))):
                     raise TrainingDiverged(f"the train state holds NaN/inf after step {step} (loss {loss}); "
                                            "stopped without saving")
