@@ -17,6 +17,7 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.log_every = 100
     c.checkpoint_every = 5_000
     c.keep_checkpoints = 3
+    c.checkpoint_async = False  # orbax saves in the background while training goes on
     c.plot_every_checkpoint = True
 
     c.optimizer = ml_collections.ConfigDict()

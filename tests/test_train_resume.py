@@ -14,7 +14,7 @@ import time
 import pytest
 
 from scemos_jax.errors import ScemosError
-from scemos_jax.train.checkpoint import Checkpointer
+from scemos_jax.train.checkpoint import Checkpointer, saved_steps
 from scemos_jax.train.logging import read_metrics
 from scemos_jax.train.loop import TrainingDiverged, train
 
@@ -37,23 +37,28 @@ def _losses(workdir):
 STEPS, GATE_STEP = 10, 8  # checkpoints at 5 and 10; the killed run holds before step 8
 
 
-def _cmd(workdir, gate):
-    return [PYTHON, str(SCRIPT), str(workdir), "--steps", str(STEPS), "--gate", str(gate), "--gate-step", str(GATE_STEP)]
+def _cmd(workdir, gate, asynchronous=False):
+    return ([PYTHON, str(SCRIPT), str(workdir), "--steps", str(STEPS), "--gate", str(gate), "--gate-step", str(GATE_STEP)]
+            + (["--async-checkpoints"] if asynchronous else []))
 
 
 @pytest.mark.multiprocess
 @pytest.mark.slow
-def test_sigkill_and_rerun_matches_uninterrupted_run(tmp_path):
+@pytest.mark.parametrize("asynchronous", [False, True], ids=["sync", "async"])
+def test_sigkill_and_rerun_matches_uninterrupted_run(tmp_path, asynchronous):
     gate = tmp_path / "gate"
     # One compilation cache for the three processes: the rerun loads what the first two compiled.
     env = train_toy.subprocess_env(tmp_path / "jax_cache")
     # The reference run has its gate open; the other one blocks before step 8 until it is killed.
     open_gate = tmp_path / "open_gate"
     open_gate.touch()
-    ref = subprocess.Popen(_cmd(tmp_path / "ref", open_gate), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    killed = subprocess.Popen(_cmd(tmp_path / "run", gate), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    ref = subprocess.Popen(_cmd(tmp_path / "ref", open_gate, asynchronous), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    killed = subprocess.Popen(_cmd(tmp_path / "run", gate, asynchronous), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.time() + 120
-    while time.time() < deadline and not any(r["step"] == GATE_STEP - 1 for r in read_metrics(tmp_path / "run")):
+    # An asynchronous save may still be writing when step 7 is logged: a kill then loses it (orbax
+    # shows a checkpoint only once whole), so wait for step 5's folder too.
+    while time.time() < deadline and not (any(r["step"] == GATE_STEP - 1 for r in read_metrics(tmp_path / "run"))
+                                          and 5 in saved_steps(tmp_path / "run")):
         assert killed.poll() is None, killed.communicate()
         time.sleep(0.1)
     os.kill(killed.pid, signal.SIGKILL)
@@ -61,7 +66,7 @@ def test_sigkill_and_rerun_matches_uninterrupted_run(tmp_path):
     assert killed.returncode == -signal.SIGKILL
     assert max(r["step"] for r in read_metrics(tmp_path / "run")) == GATE_STEP - 1  # past the step-5 checkpoint
     gate.touch()
-    rerun = subprocess.run(_cmd(tmp_path / "run", gate), env=env, capture_output=True, text=True, timeout=120)
+    rerun = subprocess.run(_cmd(tmp_path / "run", gate, asynchronous), env=env, capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr
     assert "resuming from step 5" in rerun.stdout
     out, err = ref.communicate(timeout=120)

@@ -74,6 +74,7 @@ def toy_config(**overrides) -> ml_collections.ConfigDict:
     c.log_every = 1
     c.checkpoint_every = 5
     c.keep_checkpoints = 3
+    c.checkpoint_async = False
     c.plot_every_checkpoint = False
     c.optimizer = ml_collections.ConfigDict(dict(
         name="adamw", lr=3e-3, weight_decay=1e-4, warmup_steps=3, decay="cosine",
@@ -141,6 +142,7 @@ def main(argv=None) -> int:
     p.add_argument("--gate", default="")
     p.add_argument("--gate-step", type=int, default=-1)
     p.add_argument("--nan-step", type=int, default=-1)
+    p.add_argument("--async-checkpoints", action="store_true")
     p.add_argument("--coordinator", default="")
     p.add_argument("--process-id", type=int, default=0)
     p.add_argument("--num-processes", type=int, default=1)
@@ -154,7 +156,8 @@ def main(argv=None) -> int:
     skip_plots()
 
     config = toy_config(total_steps=args.steps, **{"data.gate": args.gate, "data.gate_step": args.gate_step,
-                                                   "data.nan_step": args.nan_step})
+                                                   "data.nan_step": args.nan_step,
+                                                   "checkpoint_async": bool(args.async_checkpoints)})
     devices = jax.devices()[: args.devices] if args.devices else None
     try:
         train(config, args.workdir, make_task(config), devices=devices, progress=False)

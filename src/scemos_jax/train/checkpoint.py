@@ -45,18 +45,21 @@ def saved_steps(workdir: str | pathlib.Path) -> list[int]:
 class Checkpointer:
     """Saves every call (the loop decides when), keeps the newest `keep`, restores the newest good one."""
 
-    def __init__(self, workdir: str | pathlib.Path, keep: int):
+    def __init__(self, workdir: str | pathlib.Path, keep: int, asynchronous: bool = False):
         self.directory = pathlib.Path(workdir).resolve() / "checkpoints"
         if int(keep) < 1:  # orbax would delete every checkpoint, the trained model with them
             raise ScemosError(f"keep_checkpoints must be >= 1 (the newest checkpoint is the trained model), got {keep}")
-        self.keep = int(keep)
+        self.keep, self.asynchronous = int(keep), bool(asynchronous)
         self._manager = self._open()
 
     def _open(self) -> ocp.CheckpointManager:
         options = ocp.CheckpointManagerOptions(
             max_to_keep=self.keep,
             create=True,
-            enable_async_checkpointing=False,  # a checkpoint is complete when save() returns
+            # Synchronous: a checkpoint is complete when save() returns. Asynchronous: save() returns
+            # once the state is copied to the host and the files are written while training goes on;
+            # orbax makes a checkpoint visible only when it is whole, so a kill loses at most that one.
+            enable_async_checkpointing=self.asynchronous,
             cleanup_tmp_directories=True,  # leftovers of a killed save
         )
         return ocp.CheckpointManager(self.directory, options=options,
@@ -81,7 +84,8 @@ class Checkpointer:
             ),
             force=True,
         )
-        self._manager.wait_until_finished()
+        if not self.asynchronous:
+            self._manager.wait_until_finished()
         return step
 
     def _restore_step(self, step: int, abstract_state: TrainState, data_iterator) -> TrainState:
@@ -136,6 +140,7 @@ class Checkpointer:
         self._manager = self._open()
 
     def close(self) -> None:
+        self._manager.wait_until_finished()  # an asynchronous save in flight completes first
         self._manager.close()
 
 
