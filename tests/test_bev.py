@@ -196,6 +196,12 @@ def test_bev_command_on_a_written_dataset(tmp_path):
     assert img.shape == (64, 64, 3) and is_marker(img).sum() > 0 and hue_mask(img, RED).sum() > 0
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".bev.")]
     assert main(["bev", str(data), "scene_000", "--start", "oops", "--out", str(out)]) == 2
+    top = tmp_path / "top.png"
+    assert main(["bev", str(data), "scene_000", "--start", "0.5,0.2", "--yaw", "30", "--out", str(top),
+                 "--size", "32", "--view", "overhead", "--extent", "6"]) == 0
+    img = iio.imread(top)
+    assert img.shape == (32, 32, 3) and hue_mask(img, RED).sum() > 0 and not is_marker(img).any()
+    assert main(["bev", str(data), "scene_000", "--start", "0.5,0.2", "--out", str(top), "--view", "sideways"]) == 2
 
 
 # ------------------------------------------------------------------ the overhead view (Embree)
