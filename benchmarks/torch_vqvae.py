@@ -126,13 +126,13 @@ class Decoder(nn.Module):
 class Quantizer(nn.Module):
     """EMA codebook in buffers (not parameters), updated in place when training."""
 
-    def __init__(self, k, d, decay=0.99, eps=1e-5, dead_threshold=1.0):
+    def __init__(self, k, d, decay=0.99, eps=1e-5, dead_fraction=0.02):
         super().__init__()
-        self.k, self.decay, self.eps, self.dead = k, decay, eps, dead_threshold
+        self.k, self.decay, self.eps, self.dead = k, decay, eps, dead_fraction
         codes = torch.randn(k, d)
         self.register_buffer("codebook", codes)
-        self.register_buffer("embed_sum", codes.clone())
-        self.register_buffer("cluster_size", torch.ones(k))
+        self.register_buffer("embed_sum", torch.zeros(k, d))
+        self.register_buffer("cluster_size", torch.zeros(k))
 
     def forward(self, z):
         b, d, n = z.shape
@@ -151,11 +151,12 @@ class Quantizer(nn.Module):
                 total = self.cluster_size.sum()
                 smoothed = (self.cluster_size + self.eps) / (total + self.k * self.eps) * total
                 codebook = self.embed_sum / smoothed[:, None]
-                dead = self.cluster_size < self.dead
+                share = total / self.k
+                dead = self.cluster_size < self.dead * share
                 fresh = x[torch.randint(0, b * n, (self.k,))]
                 self.codebook.copy_(torch.where(dead[:, None], fresh, codebook))
-                self.embed_sum.copy_(torch.where(dead[:, None], fresh, self.embed_sum))
-                self.cluster_size.copy_(torch.where(dead, torch.ones_like(self.cluster_size), self.cluster_size))
+                self.embed_sum.copy_(torch.where(dead[:, None], fresh * share, self.embed_sum))
+                self.cluster_size.copy_(torch.where(dead, share, self.cluster_size))
         z_st = flat + (z_q - flat).detach()
         return z_st.reshape(b, n, d).transpose(1, 2), commit
 
@@ -165,10 +166,10 @@ class TorchVQVAE(nn.Module):
 
     def __init__(self, input_dim=263, width=512, code_dim=512, codebook_size=1024, down_t=2, depth=3,
                  dilation_growth=3, norm="none", act="relu", causal=True, encoder_causal=False,
-                 scene_grid=32, ema_decay=0.99, dead_threshold=1.0):
+                 scene_grid=32, ema_decay=0.99, dead_fraction=0.02):
         super().__init__()
         self.encoder = Encoder(input_dim, width, code_dim, down_t, depth, dilation_growth, norm, act, encoder_causal)
-        self.quantizer = Quantizer(codebook_size, code_dim, ema_decay, dead_threshold=dead_threshold)
+        self.quantizer = Quantizer(codebook_size, code_dim, ema_decay, dead_fraction=dead_fraction)
         self.decoder = Decoder(code_dim, scene_grid * scene_grid, width, input_dim, down_t, depth,
                                dilation_growth, norm, act, causal)
 
@@ -198,7 +199,7 @@ def from_config(config) -> TorchVQVAE:
         raise ValueError("the torch reference builds only scene.repr=heightmap, fusion=concat, proj_dim=0")
     return TorchVQVAE(int(m.input_dim), int(m.width), int(m.code_dim), int(m.codebook_size), int(m.down_t),
                       int(m.depth), int(m.dilation_growth), str(m.norm), str(m.act), bool(m.causal),
-                      bool(m.encoder_causal), int(config.scene.grid), float(m.ema_decay), float(m.dead_threshold))
+                      bool(m.encoder_causal), int(config.scene.grid), float(m.ema_decay), float(m.dead_fraction))
 
 
 def make_step(model: TorchVQVAE, lr: float, loss_weights: dict):

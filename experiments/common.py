@@ -37,6 +37,7 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.data.cache_dir = ""  # derived-data cache; "" means DATA/cache
     c.data.window_stride = 4  # model frames between training-window starts (one token)
     c.data.fps = 10
+    c.data.root_feature_bias = 5.0  # root channels' std divided by it in the stats (HumanML3D); 1 = plain
     c.data.window = 80  # model frames per training window
     c.data.tokens_per_window = 20
     c.data.frames_per_token = 4

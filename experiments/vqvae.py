@@ -31,7 +31,7 @@ def get_config(arg=None):
     m.causal = True  # decoder causal in time (DESIGN §6)
     m.encoder_causal = False
     m.ema_decay = 0.99
-    m.dead_threshold = 1.0  # codes with EMA usage below this are reset to encoder outputs
+    m.dead_fraction = 0.02  # a code whose EMA usage is below this share of Σc/K is re-seeded (models/quantizer.py)
     m.scene = type(c)()
     m.scene.proj_dim = 0  # 0: the raw flattened map joined to each token (the paper's concatenation)
     m.scene.cell_dim = 128  # cross-attention cell width
@@ -42,6 +42,9 @@ def get_config(arg=None):
     m.loss.lambda_rec = 1.0
     m.loss.lambda_vel = 0.5
     m.loss.beta = 0.1  # commitment weight
+    # The integrated root over the window (metres, radians): what the per-frame velocity terms cannot see.
+    m.loss.lambda_root_pos = 2.0
+    m.loss.lambda_root_yaw = 1.0
 
     if variant == "released":
         c.optimizer.name = "adamw"

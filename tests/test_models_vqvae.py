@@ -115,7 +115,9 @@ def test_model_init_gives_the_documented_collections(motion):
     assert set(variables) == {"params", "codebook"}
     cb = variables["codebook"]["quantizer"]
     assert cb["codebook"].shape == (64, 16) and cb["embed_sum"].shape == (64, 16)
-    np.testing.assert_array_equal(np.asarray(cb["cluster_size"]), np.ones(64))
+    # Counts start at 0: every code the first training batch leaves unused is seeded from it.
+    np.testing.assert_array_equal(np.asarray(cb["cluster_size"]), np.zeros(64))
+    np.testing.assert_array_equal(np.asarray(cb["embed_sum"]), np.zeros((64, 16)))
     assert set(variables["params"]) >= {"encoder", "decoder"}
 
 

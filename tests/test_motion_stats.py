@@ -10,7 +10,7 @@ import pytest
 
 from scemos_jax.errors import DataError
 from scemos_jax.motion import NormStats, compute_stats, layout
-from scemos_jax.motion.normalize import MIN_STD, denormalize, load_stats, normalize, save_stats
+from scemos_jax.motion.normalize import MIN_STD, ROOT_FEATURE_BIAS, denormalize, load_stats, normalize, save_stats
 
 
 @pytest.fixture(scope="session")
@@ -23,13 +23,17 @@ def arrays():
     return out
 
 
-def test_stats_match_numpy_reference(arrays):
-    stats = compute_stats(iter(arrays))  # any iterable, consumed once
+ROOT_GROUPS = ("root_yaw_vel", "root_planar_vel", "root_height")
+
+
+@pytest.mark.parametrize("bias", [1.0, ROOT_FEATURE_BIAS])
+def test_stats_match_numpy_reference(arrays, bias):
+    stats = compute_stats(iter(arrays), bias)  # any iterable, consumed once
     cat = np.concatenate(arrays).astype(np.float64)
     np.testing.assert_allclose(stats.mean, cat.mean(0), rtol=1e-6)
     ref_std = cat.std(0)
     for name, group in layout.GROUPS.items():
-        expected = max(ref_std[group].mean(), MIN_STD)
+        expected = max(ref_std[group].mean() / (bias if name in ROOT_GROUPS else 1.0), MIN_STD)
         np.testing.assert_allclose(stats.std[group], expected, rtol=1e-5, err_msg=name)
     assert stats.std[layout.CONTACTS].max() == np.float32(MIN_STD)  # floored, still finite
     assert stats.mean.dtype == np.float32 and stats.std.shape == (layout.FEATURE_DIM,)
@@ -42,6 +46,17 @@ def test_batched_arrays_count_every_frame(arrays):
         compute_stats([np.zeros((4, 10))])
     with pytest.raises(ValueError, match="no frames"):
         compute_stats([])
+    with pytest.raises(ValueError, match="root_bias"):
+        compute_stats(arrays, root_bias=0.0)
+
+
+def test_root_bias_scales_only_the_normalised_root(arrays):
+    plain, biased = compute_stats(arrays, 1.0), compute_stats(arrays)
+    z_plain, z_biased = normalize(arrays[2], plain), normalize(arrays[2], biased)
+    root = slice(layout.ROOT_YAW_VEL.start, layout.ROOT_HEIGHT.stop)
+    np.testing.assert_allclose(z_biased[:, root], ROOT_FEATURE_BIAS * z_plain[:, root], rtol=1e-4, atol=1e-4)
+    np.testing.assert_array_equal(z_biased[:, root.stop:], z_plain[:, root.stop:])
+    np.testing.assert_allclose(denormalize(z_biased, biased), arrays[2], rtol=1e-5, atol=1e-4)
 
 
 def test_normalize_inverts_and_works_in_jax(arrays):

@@ -139,12 +139,19 @@ def mitsuba_variant() -> str:
     return select_variant(None)
 
 
+def root_feature_bias(config) -> float:
+    """config.data.root_feature_bias; a config written before the key existed meant 1 (plain stds)."""
+    return float(_get(config.data, "root_feature_bias", 1.0))
+
+
 def part_inputs(config, part: str, identity: str | None = None) -> dict:
     """Everything that produces cache part `part` for `config` (the JSON its key hashes)."""
     identity = identity or dataset_identity(str(config.data.root))
     base = {"part": part, "dataset": identity}
     if part == "motion":
-        return {**base, "fps": float(config.data.fps), "layout": layout.FEATURE_LAYOUT_VERSION, "stats_split": "train"}
+        bias = root_feature_bias(config)  # keyed only when not 1, so the older caches of bias 1 stay valid
+        return {**base, "fps": float(config.data.fps), "layout": layout.FEATURE_LAYOUT_VERSION, "stats_split": "train",
+                **({"root_feature_bias": bias} if bias != 1.0 else {})}
     if part == "heightmap":
         return {**base, "motion": part_key(config, "motion", identity), "grid": int(config.scene.grid),
                 "radius": float(config.scene.radius), "ceiling_cut": float(config.scene.ceiling_cut)}

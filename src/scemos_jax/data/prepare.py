@@ -114,7 +114,7 @@ def build_motion(config, directory: str, inputs: dict, workers: int, progress: b
     train = [features[r["offset"]:r["offset"] + r["length"]] for r in records if r["split"] == "train"]
     if not train:
         raise DataError(f"{root}: the train split has no sequences; normalisation statistics need some")
-    save_stats(os.path.join(directory, "stats.npz"), compute_stats(train))
+    save_stats(os.path.join(directory, "stats.npz"), compute_stats(train, cache.root_feature_bias(config)))
     chunked.finish(directory, {"inputs": inputs, "sequences": records})
 
 

@@ -14,7 +14,11 @@ import jax.numpy as jnp
 import optax
 
 from scemos_jax.errors import ScemosError
+from scemos_jax.motion import layout
 from scemos_jax.motion.layout import GROUPS
+from scemos_jax.motion.origin import MotionOrigin
+from scemos_jax.motion.trajectory import decode_jax
+from scemos_jax.rotations import wrap_angle
 
 Batch = Mapping[str, jax.Array]
 
@@ -71,11 +75,49 @@ def velocity_term(recon: jax.Array, target: jax.Array, mask: jax.Array) -> jax.A
     return _masked_mean(smooth_l1(dr.astype(jnp.float32) - dt.astype(jnp.float32)), pair)
 
 
+def _safe_norm(v: jax.Array) -> jax.Array:
+    """‖v‖ over the last axis with a zero (not NaN) gradient at v = 0."""
+    sq = jnp.sum(v * v, axis=-1)
+    positive = sq > 0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, sq, 1.0)), 0.0)
+
+
+def root_trajectory_terms(recon: jax.Array, target: jax.Array, mask: jax.Array, mean: jax.Array,
+                          std: jax.Array, fps: float) -> tuple[jax.Array, jax.Array]:
+    """Mean distance (metres) and heading error (radians) between the integrated roots of two windows.
+
+    recon, target: normalised features (B, T, 263); mean, std: the normalisation stats, (263,) or
+    (B, 263); both windows are integrated from the same origin (motion.trajectory.decode_jax), so a
+    velocity error counts by the drift it causes over the rest of the window, not once per frame.
+    -> (mean ‖Δ(x, z)‖ over valid frames, mean |wrap(Δyaw)| over valid frames).
+    """
+    lo, hi = layout.ROOT_YAW_VEL.start, layout.ROOT_PLANAR_VEL.stop  # the three integrated channels
+    mean = jnp.asarray(mean, jnp.float32)[..., None, lo:hi]
+    std = jnp.asarray(std, jnp.float32)[..., None, lo:hi]
+    zero = jnp.zeros(recon.shape[:1], jnp.float32)
+    origin = MotionOrigin(x=zero, z=zero, yaw=zero)
+
+    def integrate(z):
+        vel = z[..., lo:hi].astype(jnp.float32) * std + mean
+        return decode_jax(vel[..., 0], vel[..., 1:3], origin, fps)
+
+    (yaw_r, xz_r), (yaw_t, xz_t) = integrate(recon), integrate(target)
+    w = mask.astype(jnp.float32)
+    denom = jnp.maximum(w.sum(), 1.0)
+    pos = jnp.sum(_safe_norm(xz_r - xz_t) * w) / denom
+    yaw = jnp.sum(jnp.abs(wrap_angle(yaw_r - yaw_t)) * w) / denom
+    return pos, yaw
+
+
 def vqvae_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
                lambda_rec: float = 1.0, lambda_vel: float = 0.5, beta: float = 0.1,
-               group_weights: Mapping[str, float] | None = None) -> tuple[jax.Array, tuple[dict, Any]]:
-    """λ_rec·rec + λ_vel·vel + β·commit. variables {"params", "codebook"} -> (loss, (metrics, codebook)).
+               group_weights: Mapping[str, float] | None = None, lambda_root_pos: float = 0.0,
+               lambda_root_yaw: float = 0.0, fps: float | None = None) -> tuple[jax.Array, tuple[dict, Any]]:
+    """λ_rec·rec + λ_vel·vel + β·commit + λ_root_pos·root_pos + λ_root_yaw·root_yaw.
 
+    variables {"params", "codebook"} -> (loss, (metrics, codebook)). The root terms (see
+    `root_trajectory_terms`; metres and radians) run when a weight is > 0 and then need
+    batch["norm_mean"], batch["norm_std"] ((263,) or (B, 263)) and the model frame rate `fps`.
     With train=True the codebook's EMA update runs (rng feeds the dead-code reset) and the returned
     codebook state is the updated one; otherwise it is variables["codebook"] unchanged.
     """
@@ -93,9 +135,17 @@ def vqvae_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.
     rec, per_group = reconstruction_terms(recon, motion, mask, group_weights)
     vel = velocity_term(recon, motion, mask)
     loss = lambda_rec * rec + lambda_vel * vel + beta * aux["commit_loss"]
-    metrics = {"loss": loss, "rec": rec, "vel": vel, "commit": aux["commit_loss"],
+    metrics = {"rec": rec, "vel": vel, "commit": aux["commit_loss"],
                "perplexity": aux["perplexity"], "usage": aux["usage"],
                **{f"rec_{name}": v for name, v in per_group.items()}}
+    if lambda_root_pos > 0 or lambda_root_yaw > 0:
+        _require(batch, ("norm_mean", "norm_std"), "tokenizer (root trajectory loss)")
+        if fps is None:
+            raise ScemosError("the tokenizer's root trajectory loss needs fps (the model frame rate)")
+        pos, yaw = root_trajectory_terms(recon, motion, mask, batch["norm_mean"], batch["norm_std"], float(fps))
+        loss = loss + lambda_root_pos * pos + lambda_root_yaw * yaw
+        metrics.update(root_pos_m=pos, root_yaw_rad=yaw)
+    metrics["loss"] = loss
     return loss, (metrics, codebook)
 
 

@@ -11,7 +11,12 @@ and assignments a (N,):
   c_k  <- γ c_k + (1 − γ) n_k,   S_k <- γ S_k + (1 − γ) s_k            (γ = decay)
   ĉ_k   = (c_k + ε) / (Σc + K ε) · Σc                                   (Laplace smoothing)
   e_k   = S_k / ĉ_k
-  dead codes (c_k < threshold): e_k = S_k = x_{r_k} (a random encoder output), c_k = 1
+  dead codes (c_k < f · Σc / K): e_k = x_{r_k} (a random encoder output), c_k = Σc / K, S_k = c_k e_k
+A code is dead when its EMA usage is below the fraction f (`dead_fraction`) of the uniform share
+Σc / K (≈ tokens per batch / K), so the rule means the same at any batch size: a rare code that
+is still chosen now and then (a sit-down transition) keeps its place, one never chosen is re-seeded
+after about ln(1/f) / (1 − γ) steps. The counts start at 0, so every code the first batch leaves
+unused is seeded from it. A re-seeded code starts with the uniform share.
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ def sample_reset_indices(rng: jax.Array, weights: jax.Array, num_codes: int) -> 
 
 def ema_codebook_update(state: dict[str, jax.Array], x: jax.Array, weights: jax.Array,
                         assign: jax.Array, reset_idx: jax.Array, decay: float, epsilon: float,
-                        dead_threshold: float) -> dict[str, jax.Array]:
+                        dead_fraction: float) -> dict[str, jax.Array]:
     """One EMA step with Laplace smoothing and dead-code reset (formulas in the module docstring).
 
     state: {"codebook" (K,D), "embed_sum" (K,D), "cluster_size" (K,)}; x (N, D) encoder outputs;
@@ -54,12 +59,13 @@ def ema_codebook_update(state: dict[str, jax.Array], x: jax.Array, weights: jax.
     total = cluster_size.sum()
     smoothed = (cluster_size + epsilon) / (total + num_codes * epsilon) * total
     codebook = embed_sum / smoothed[:, None]
-    dead = (cluster_size < dead_threshold)[:, None]
+    share = total / num_codes
+    dead = cluster_size < dead_fraction * share
     fresh = x.astype(jnp.float32)[reset_idx]
     return {
-        "codebook": jnp.where(dead, fresh, codebook),
-        "embed_sum": jnp.where(dead, fresh, embed_sum),
-        "cluster_size": jnp.where(dead[:, 0], 1.0, cluster_size),
+        "codebook": jnp.where(dead[:, None], fresh, codebook),
+        "embed_sum": jnp.where(dead[:, None], fresh * share, embed_sum),
+        "cluster_size": jnp.where(dead, share, cluster_size),
     }
 
 
@@ -82,14 +88,14 @@ class VectorQuantizer(nn.Module):
     code_dim: int = 512
     decay: float = 0.99
     epsilon: float = 1e-5
-    dead_threshold: float = 1.0
+    dead_fraction: float = 0.02
 
     def setup(self):
         init_codes = lambda: jax.random.normal(self.make_rng("params"), (self.codebook_size, self.code_dim))
         self.codebook = self.variable("codebook", "codebook", init_codes)
-        self.embed_sum = self.variable("codebook", "embed_sum", lambda: self.codebook.value)
+        self.embed_sum = self.variable("codebook", "embed_sum", lambda: jnp.zeros_like(self.codebook.value))
         self.cluster_size = self.variable("codebook", "cluster_size",
-                                          lambda: jnp.ones((self.codebook_size,), jnp.float32))
+                                          lambda: jnp.zeros((self.codebook_size,), jnp.float32))
 
     def lookup(self, indices: jax.Array) -> jax.Array:
         """Codes for integer indices (...,) -> (..., D)."""
@@ -112,7 +118,7 @@ class VectorQuantizer(nn.Module):
                 {"codebook": codebook, "embed_sum": self.embed_sum.value,
                  "cluster_size": self.cluster_size.value},
                 jax.lax.stop_gradient(flat), weights, assign, reset_idx,
-                self.decay, self.epsilon, self.dead_threshold)
+                self.decay, self.epsilon, self.dead_fraction)
             self.codebook.value = new["codebook"]
             self.embed_sum.value = new["embed_sum"]
             self.cluster_size.value = new["cluster_size"]

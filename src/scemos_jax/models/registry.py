@@ -22,7 +22,7 @@ _IGNORED = {"name", "loss"}  # a model block may carry its loss weights and a na
 VQVAE_KEYS = {"width": "width", "code_dim": "code_dim", "codebook_size": "codebook_size",
               "down_t": "down_t", "depth": "depth", "dilation_growth": "dilation_growth", "norm": "norm",
               "act": "act", "causal": "causal", "encoder_causal": "encoder_causal",
-              "ema_decay": "ema_decay", "dead_threshold": "dead_threshold", "input_dim": "input_dim"}
+              "ema_decay": "ema_decay", "dead_fraction": "dead_fraction", "input_dim": "input_dim"}
 SCENE_KEYS = {"repr": "scene_repr", "fusion": "scene_fusion", "grid": "scene_grid",
               "proj_dim": "scene_proj_dim", "cell_dim": "scene_cell_dim", "cell_patch": "scene_cell_patch",
               "voxel_widths": "scene_voxel_widths", "fusion_heads": "fusion_heads"}
@@ -34,7 +34,7 @@ REFINER_KEYS = {k: k for k in ("width", "num_stacks", "depth", "dilation_growth"
 EVALUATOR_KEYS = {k: k for k in ("input_dim", "width", "num_layers", "num_heads", "embed_dim", "dropout",
                                  "temperature", "learn_temperature")}
 LOSS_KEYS = {
-    "vqvae": ("lambda_rec", "lambda_vel", "beta", "group_weights"),
+    "vqvae": ("lambda_rec", "lambda_vel", "beta", "group_weights", "lambda_root_pos", "lambda_root_yaw"),
     "planner": ("p_drop_text", "p_drop_bev", "p_drop_both", "goal_weight"),
     "refiner": ("lambda_r", "lambda_v"),
     "evaluator": (),

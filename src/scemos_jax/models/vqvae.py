@@ -125,7 +125,7 @@ class MotionVQVAE(nn.Module):
     causal: bool = True                 # the decoder; False is the non-causal ablation
     encoder_causal: bool = False
     ema_decay: float = 0.99
-    dead_threshold: float = 1.0
+    dead_fraction: float = 0.02          # of the uniform share Σc / K (models/quantizer.py)
     scene_repr: str = "heightmap"       # heightmap | voxel | none
     scene_fusion: str = "concat"        # concat | film | cross_attention
     scene_grid: int = 32
@@ -141,7 +141,7 @@ class MotionVQVAE(nn.Module):
         self.encoder = MotionEncoder(self.width, self.code_dim, self.down_t, self.depth,
                                      self.dilation_growth, self.norm, self.act, self.encoder_causal)
         self.quantizer = VectorQuantizer(self.codebook_size, self.code_dim, self.ema_decay,
-                                         dead_threshold=self.dead_threshold)
+                                         dead_fraction=self.dead_fraction)
         self.scene_encoder = SceneEncoder(self.scene_repr, scene_form(self.scene_fusion),
                                           self.scene_proj_dim, cell_dim=self.scene_cell_dim,
                                           cell_patch=self.scene_cell_patch,

@@ -2,7 +2,9 @@
 
 mean: per feature over every frame of the training split; std: the per-feature std averaged
 within each group of layout.GROUPS (so e.g. all 63 root-relative positions share one scale),
-then floored at MIN_STD so constant groups (contacts of a dataset without contacts) stay finite.
+the four root channels' std divided by the root feature bias (HumanML3D's `feat_bias`: a root
+error then weighs more in every normalised loss, since it accumulates along the trajectory), then
+floored at MIN_STD so constant groups (contacts of a dataset without contacts) stay finite.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from scemos_jax.io_utils import atomic_save_npz
 from scemos_jax.motion import layout
 
 MIN_STD = 1e-6
+ROOT_FEATURE_BIAS = 5.0  # HumanML3D's value; 1.0 gives the plain group stds
+ROOT_CHANNELS = slice(layout.ROOT_YAW_VEL.start, layout.ROOT_HEIGHT.stop)  # yaw vel, planar vel, height
 
 
 @jax.tree_util.register_dataclass
@@ -49,8 +53,10 @@ def denormalize(z, stats: NormStats):
     return stats.denormalize(z)
 
 
-def compute_stats(feature_arrays: Iterable[np.ndarray]) -> NormStats:
+def compute_stats(feature_arrays: Iterable[np.ndarray], root_bias: float = ROOT_FEATURE_BIAS) -> NormStats:
     """Statistics over every frame of `feature_arrays` (each (T_i, 263) or (..., T_i, 263)).
+
+    root_bias (> 0): the std of the root channels (ROOT_CHANNELS) is divided by it.
 
     Means and variances are merged in float64 with Chan's parallel update (no catastrophic
     cancellation on long datasets).
@@ -75,9 +81,12 @@ def compute_stats(feature_arrays: Iterable[np.ndarray]) -> NormStats:
         count = total
     if count == 0:
         raise ValueError("compute_stats: no frames")
+    if not root_bias > 0:
+        raise ValueError(f"compute_stats: root_bias must be > 0, got {root_bias}")
     std = np.sqrt(m2 / count)
     for group in layout.GROUPS.values():
         std[group] = std[group].mean()
+    std[ROOT_CHANNELS] /= float(root_bias)
     std = np.maximum(std, MIN_STD)
     return NormStats(mean=mean.astype(np.float32), std=std.astype(np.float32))
 

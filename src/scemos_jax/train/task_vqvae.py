@@ -1,7 +1,10 @@
-"""Training task of the motion tokenizer (VQ-VAE): batches {"motion" (B,80,263), "heightmap" (B,20,g,g)
+"""Training task of the motion tokenizer (VQ-VAE): batches {"motion" (B,80,263), "norm_mean",
+"norm_std" (B,263) (the normalisation stats, for the root trajectory loss), "heightmap" (B,20,g,g)
 or "voxels" (B,20,g,g,g) per config.scene.repr}; the codebook's EMA state is the mutable collection."""
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -19,7 +22,9 @@ def build_model(config):
 
 def batch_spec(config) -> dict:
     window, n_tok, g = int(config.data.window), int(config.data.tokens_per_window), int(config.scene.grid)
-    spec = {"motion": ((window, int(config.model.input_dim)), np.float32)}
+    dim = int(config.model.input_dim)
+    spec = {"motion": ((window, dim), np.float32), "norm_mean": ((dim,), np.float32),
+            "norm_std": ((dim,), np.float32)}
     if config.scene.repr == "heightmap":
         spec["heightmap"] = ((n_tok, g, g), np.float32)
     elif config.scene.repr == "voxel":
@@ -29,7 +34,7 @@ def batch_spec(config) -> dict:
 
 def make_task(config) -> Task:
     model = build_model(config)
-    loss = build_loss("vqvae", loss_block(config))
+    loss = functools.partial(build_loss("vqvae", loss_block(config)), fps=float(config.data.fps))
 
     def init_variables(rng, batch):
         return model.init(init_rngs(rng), batch["motion"], losses.scene_input(model, batch), train=False)
