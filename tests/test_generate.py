@@ -184,6 +184,41 @@ def test_top_k_keeps_k_entries():
     assert (kept > -1e29).sum() == 2 and kept[0, 1] == 3.0 and kept[0, 2] == 2.0
 
 
+def test_the_bev_is_recaptured_at_the_current_root_every_bev_stride_tokens(models, room, monkeypatch):
+    """The tiny planner's overhead view (experiments/planner.py:tiny, data.bev_stride = 5): each motion's
+    BEV is rendered at tokens 0, 5, 10, at the pose where that token's height map is read (no stale BEV)."""
+    from scemos_jax.generate import sensing
+
+    assert models.bev_view == "overhead" and models.bev_every == 5
+    renders, maps = [], []
+    real_render, real_sample = sensing.BevRenderers.render, sensing.BatchHeightMaps.sample
+
+    def spy_render(self, scene_index, xz, yaw, seed=0):
+        assert self.view == "overhead"
+        renders.append((scene_index, *np.asarray(xz, float), float(yaw)))
+        return real_render(self, scene_index, xz, yaw, seed)
+
+    def spy_sample(self, xz, yaw):
+        maps.append(np.concatenate([np.asarray(xz, float), np.asarray(yaw, float)[:, None]], axis=1))
+        return real_sample(self, xz, yaw)
+
+    monkeypatch.setattr(sensing.BevRenderers, "render", spy_render)
+    monkeypatch.setattr(sensing.BatchHeightMaps, "sample", spy_sample)
+    n_tokens = 12
+    # One instruction (chunks restart with each one); the batch test's sampling, so its compiled loop.
+    generate(models, [room, floor(size=6.0)], ["walk to the sofa"] * 2, STARTS, YAWS, frames=4 * n_tokens, seed=0,
+             cfg_scale=2.0, temperature=1.0, top_k=0, stop_at_end=False, refine=False)
+    chunk_starts = list(range(0, n_tokens, models.bev_every))
+    assert len(renders) == 2 * len(chunk_starts) and len(maps) == n_tokens
+    for k, t in enumerate(chunk_starts):
+        for b in range(2):
+            scene_index, x, z, yaw = renders[2 * k + b]
+            assert scene_index == b
+            np.testing.assert_allclose([x, z, yaw], maps[t][b], atol=1e-9)
+    np.testing.assert_allclose(np.array(renders[:2])[:, 1:], np.c_[STARTS, YAWS], atol=1e-9)
+    assert np.abs(maps[10] - maps[0]).max() > 1e-3  # the motions moved: a stale BEV would be caught
+
+
 def test_batch_heightmaps_in_one_call_match_each_scene(models):
     a, b = floor(boxes=[(2.0, 2.0, 0.5, 0.3)]), floor(size=5.0, boxes=[(1.0, 3.0, 0.4, 0.7)])
     sampler = BatchHeightMaps([a, b], [0, 1, 1, 0], 16, 0.6, 2.0)
