@@ -104,11 +104,20 @@ def test_lamp_above_cut_ignored_and_misses_are_zero(box_sampler):
     np.testing.assert_array_equal(hm[1], 0.0)
 
 
-def test_cut_below_box_top_shows_lower_surface():
+def test_a_solid_through_the_cut_reads_the_cut():
+    # The ray starts inside the slab (y = 1.2) and first hits its bottom face, from inside: the cell is
+    # solid up to the cut, so it reads 1.2 (a wall taller than the cut is not bare floor).
     scene = trimesh.util.concatenate([floor_quad(0.1), box(0.0, 0.0, 3.0, 3.0, 1.5, bottom=1.0)])
     hm = HeightMapSampler(scene, grid=4, ceiling_cut=1.2).sample([[0.0, 0.0]], [0.0])
-    # The ray starts inside the slab (y=1.2) and goes down: first hit is its bottom face at 1.0.
-    np.testing.assert_allclose(hm, 1.0, atol=1e-6)
+    np.testing.assert_allclose(hm, 1.2, atol=1e-6)
+    # Walls 2.6 m tall, one on the floor, one sunk through it (its floor face is hit first going down):
+    # their cells read the 2 m cut, the floor beside them 0.1; a lamp above the cut changes nothing.
+    rows = cell_offsets(8, 0.6)  # forward offsets: +z at yaw 0, so a wall at z in [0.4, 0.6] is row 7
+    for bottom in (0.1, -0.2):
+        room = trimesh.util.concatenate([floor_quad(0.1), box(0.0, 0.5, 3.0, 0.2, 2.6, bottom=bottom),
+                                         box(0.0, -0.3, 3.0, 0.3, 2.6, bottom=2.4)])
+        hm = HeightMapSampler(room, grid=8, radius=0.6, ceiling_cut=2.0).sample([[0.0, 0.0]], [0.0])
+        assert np.allclose(hm[0][rows > 0.45], 2.0) and np.allclose(hm[0][rows < 0.35], 0.1), bottom
 
 
 def sloped_scene():

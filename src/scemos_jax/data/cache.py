@@ -154,7 +154,8 @@ def part_inputs(config, part: str, identity: str | None = None) -> dict:
                 **({"root_feature_bias": bias} if bias != 1.0 else {})}
     if part == "heightmap":
         return {**base, "motion": part_key(config, "motion", identity), "grid": int(config.scene.grid),
-                "radius": float(config.scene.radius), "ceiling_cut": float(config.scene.ceiling_cut)}
+                "radius": float(config.scene.radius), "ceiling_cut": float(config.scene.ceiling_cut),
+                "solid_through_cut": "reads the cut"}  # walls read as walls, not as the floor under them
     if part == "text":
         spec = text_encoder_spec(config)
         name, digest = _text_weights(spec)

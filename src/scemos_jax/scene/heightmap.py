@@ -5,6 +5,10 @@ ground projection, v_k = u_k = ((k + 0.5)/g · 2 − 1)·r: row i runs from behi
 from the body's right to its left. With yaw θ, forward = (sin θ, cos θ) and left = (cos θ, −sin θ)
 in world (x, z). The value is the y of the highest surface under the cell centre below the ceiling
 cut (rays start at y = ceiling_cut and go straight down), and 0.0 where the ray hits nothing.
+A cell whose ray starts inside a solid that rises above the cut (a wall) reads the cut itself:
+solid to the top, not the floor under the wall. Inside is told by the facing of the first hits
+(outward-facing normals): going down, a face seen from above that faces down; or, for a wall
+sunk into the floor (whose floor face is hit first), going up, a face that faces up.
 """
 
 from __future__ import annotations
@@ -90,8 +94,11 @@ class HeightMapSampler:
         """Height maps (N, g, g) float32 metres for roots xz (N, 2) and headings yaw (N,) radians."""
         n = np.shape(xz)[0] if np.ndim(xz) >= 1 else 0
         origins = self.ray_origins(xz, yaw)
-        dist, _, _ = self.caster.cast(origins, dy=-1.0)
+        dist, _, down_normal_y = self.caster.cast(origins, dy=-1.0)
+        up_dist, _, up_normal_y = self.caster.cast(origins, dy=1.0)
         heights = np.where(dist < MISS_DISTANCE, np.float32(self.ceiling_cut) - dist, np.float32(0.0))
+        inside = ((dist < MISS_DISTANCE) & (down_normal_y < 0)) | ((up_dist < MISS_DISTANCE) & (up_normal_y > 0))
+        heights = np.where(inside, np.float32(self.ceiling_cut), heights)
         return heights.astype(np.float32, copy=False).reshape(n, self.grid, self.grid)
 
     def close(self) -> None:
