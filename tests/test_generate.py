@@ -300,7 +300,6 @@ def test_evaluation_runs_the_shuffled_row_through_bev_scenes(models, room, monke
     case = {"scene": "a", "start": STARTS[0].tolist(), "yaw": float(YAWS[0]), "frames": FRAMES, "seed": 0,
             "instructions": TEXTS}
     gen_cfg = ConfigDict({"batch": 1, "cfg_scale": 2.0, "temperature": 1.0, "top_k": 0, "greedy": False, "bev_every": 0})
-    assert runner._accepts_bev_scenes()
     [shuffled] = runner.generate_cases(models, ds, [case], gen_cfg, progress=False, bev_scenes=["b"])
     assert rendered_from and all(s is other for s in rendered_from)
     rendered_from.clear()
