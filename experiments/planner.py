@@ -91,7 +91,8 @@ def get_config(arg=None):
         common.use_overhead_view(c.data, c.encoders)  # the paper keeps the corner view
         # supervision that needs the scene (docs/decisions.md); the paper configs keep its recipe
         m.loss.p_drop_both = 0.1
-        m.loss.goal_weight = 0.1
+        # tiny keeps no goal head: its random-weight models (generation tests) keep their parameters
+        m.loss.goal_weight = 0.1 if variant == "synthetic" else 0.0
         c.rows.p_inner_start = 0.5
         c.rows.p_bos = 0.15
         c.rows.nav_weight = 3.0

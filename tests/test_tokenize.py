@@ -170,10 +170,12 @@ def test_goal_validation_reports_error_and_chance(tokenized):
     from scemos_jax.train import task_planner
 
     root, _, workdir, _ = tokenized
-    config = tiny_config("planner", root, f"--config.tokenizer_workdir={workdir}")
+    config = tiny_config("planner", root, f"--config.tokenizer_workdir={workdir}",
+                         "--config.model.loss.goal_weight=0.1")
     config.data.bev_capture_stride = 150
     prepare(config, workers=1, progress=False, log=lambda _: None)
     model = task_planner.build_model(config)
+    assert model.predict_goal
     row = next(pipeline.make_eval_iterator(config, "planner", 2))
     variables = numpy_variables(model, row["tokens"], row["text"], row["text_mask"], row["bev_image"])
     out = task_planner.goal_validation(config, variables, batch_size=4)
