@@ -34,6 +34,12 @@ def test_unknown_keys_and_kinds_are_errors():
         registry.build_loss("vqvae", {"betta": 0.1})
 
 
+def test_a_retired_key_says_what_replaced_it():
+    # A workdir trained before the codebook upkeep changed: the message names the new key and the fix.
+    with pytest.raises(ScemosError, match=r"dead_threshold .* replaced by model\.dead_fraction .* retrain"):
+        registry.build_vqvae({"width": 64, "dead_threshold": 1.0})
+
+
 def test_build_loss_binds_weights():
     fn = registry.build_loss("vqvae", ml_collections.ConfigDict({"beta": 0.25, "lambda_vel": 0.0}))
     assert fn.func is vqvae_loss and fn.keywords == {"beta": 0.25, "lambda_vel": 0.0}

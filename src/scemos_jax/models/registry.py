@@ -47,8 +47,19 @@ def _as_dict(cfg: Any) -> dict[str, Any]:
     return dict(cfg.to_dict()) if hasattr(cfg, "to_dict") else dict(cfg)
 
 
+# Keys of older configs whose meaning changed: saying so beats a bare "unknown key".
+_RETIRED = {
+    "dead_threshold": "model.dead_threshold (a count per batch) was replaced by model.dead_fraction (a "
+                      "fraction of the uniform share of tokens per code), which changes training: retrain "
+                      "this tokenizer with a current config",
+}
+
+
 def _fields(cfg: Mapping[str, Any], table: Mapping[str, str], what: str) -> dict[str, Any]:
     unknown = set(cfg) - set(table) - _IGNORED
+    retired = sorted(unknown & set(_RETIRED))
+    if retired:
+        raise ScemosError(f"{what} config: {_RETIRED[retired[0]]}")
     if unknown:
         raise ScemosError(f"{what} config: unknown keys {sorted(unknown)}; known: {sorted(table)}")
     out = {}
