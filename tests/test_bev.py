@@ -201,7 +201,14 @@ def test_bev_command_on_a_written_dataset(tmp_path):
                  "--size", "32", "--view", "overhead", "--extent", "6"]) == 0
     img = iio.imread(top)
     assert img.shape == (32, 32, 3) and hue_mask(img, RED).sum() > 0 and not is_marker(img).any()
-    assert main(["bev", str(data), "scene_000", "--start", "0.5,0.2", "--out", str(top), "--view", "sideways"]) == 2
+    assert main(["bev", str(data), "scene_000", "--start", "0.5,0.2", "--out", str(tmp_path / "new.png"),
+                 "--view", "sideways"]) == 2
+    # An existing --out is the user's file: replaced only with --overwrite.
+    before = top.read_bytes()
+    assert main(["bev", str(data), "scene_000", "--start", "0.5,0.2", "--out", str(top), "--size", "32"]) == 2
+    assert top.read_bytes() == before
+    assert main(["bev", str(data), "scene_000", "--start", "0.5,0.2", "--out", str(top), "--size", "32",
+                 "--view", "overhead", "--overwrite"]) == 0
 
 
 # ------------------------------------------------------------------ the overhead view (Embree)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import pathlib
 
 import imageio.v3 as iio
 import numpy as np
@@ -76,6 +77,11 @@ def test_preview_writes_a_video_with_the_right_frames(tiny_dataset, tmp_path, su
     blue = (frames[0][..., 2] > 150) & (frames[0][..., 0] < 90)
     assert blue.sum() > 20
     assert sorted(os.listdir(tmp_path)) == [os.path.basename(out)]  # no temp files left
+    # The file is now the user's: a second preview to it needs --overwrite.
+    before = pathlib.Path(out).read_bytes()
+    assert main(["preview", tiny_dataset, "--sequence", "c_walk", "--out", out, "--fps", "10",
+                 "--size", "192x96"]) == 2
+    assert "--overwrite" in capsys.readouterr().err and pathlib.Path(out).read_bytes() == before
 
 
 def test_preview_max_seconds(tiny_dataset, tmp_path):

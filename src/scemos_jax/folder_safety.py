@@ -202,6 +202,14 @@ def refuse_overwrite(paths: Iterable[os.PathLike | str], *, ours: bool, what: st
                        f"move them away, or {PICK_ANOTHER}")
 
 
+def refuse_existing_file(path: os.PathLike | str, overwrite: bool) -> None:
+    """An --out file the user named is replaced only with --overwrite (it may be anything of theirs)."""
+    if os.path.isdir(path):
+        raise UnsafeOutput(f"--out {path}: is a folder; name the file to write")
+    if os.path.lexists(path) and not overwrite:
+        raise UnsafeOutput(f"--out {path}: already exists; pass --overwrite to replace it, or name another file")
+
+
 def remove_tree(path: os.PathLike | str, *, ours: bool, what: str) -> None:
     """Remove a folder scemos made (`ours`); anything else is refused, never removed."""
     if not os.path.lexists(path):

@@ -28,6 +28,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--start", required=True, help="root start X,Z in metres")
     parser.add_argument("--yaw", type=float, default=0.0, help="start heading in degrees (0 faces +z)")
     parser.add_argument("--out", required=True, help="output PNG")
+    parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     parser.add_argument("--size", type=int, default=224, help="image side in pixels")
     parser.add_argument("--spp", type=int, default=4, help="samples per pixel")
     parser.add_argument("--ceiling-cut", type=float, default=2.0, help="geometry above this y (m) is removed")
@@ -42,12 +43,15 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import imageio.v3 as iio
 
+    from scemos_jax.folder_safety import refuse_existing_file
+
     from scemos_jax.data import open_dataset
     from scemos_jax.scene.bev import render_bev
 
     start = parse_start(args.start)
     if not args.out.lower().endswith(".png"):
         raise ScemosError(f"--out must be a .png file, got {args.out!r}")
+    refuse_existing_file(args.out, args.overwrite)
     scene = open_dataset(args.data).scene(args.scene_id)
     image = render_bev(scene, start, math.radians(args.yaw), size=args.size, ceiling_cut=args.ceiling_cut,
                        spp=args.spp, seed=args.seed, variant=args.variant, view=args.view, extent=args.extent)

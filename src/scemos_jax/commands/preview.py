@@ -25,16 +25,19 @@ def add_arguments(parser) -> None:
     parser.add_argument("data", metavar="DIR", help="dataset folder")
     parser.add_argument("--sequence", required=True, metavar="ID", help="sequence id (see motions/sequences.json)")
     parser.add_argument("--out", required=True, metavar="FILE", help="output video: .mp4 or .gif")
+    parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     parser.add_argument("--fps", type=float, default=30.0, help="output frame rate (default 30)")
     parser.add_argument("--max-seconds", type=float, default=None, help="render at most this many seconds")
     parser.add_argument("--size", default="1280x640", help="video size WxH in pixels (rounded to multiples of 16)")
 
 
 def run(args) -> int:
+    from scemos_jax.folder_safety import refuse_existing_file
     from scemos_jax.viz.preview import render_sequence_preview
 
     if not args.out.lower().endswith((".mp4", ".gif")):
         raise ScemosError(f"--out {args.out}: the file must end in .mp4 or .gif")
+    refuse_existing_file(args.out, args.overwrite)
     if not args.fps > 0:
         raise ScemosError(f"--fps must be positive, got {args.fps}")
     if args.max_seconds is not None and not args.max_seconds > 0:
