@@ -32,7 +32,7 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.optimizer.b2 = 0.999
 
     c.data = ml_collections.ConfigDict()
-    c.data.root = ""  # dataset folder (DESIGN §4); set with --config.data.root=DATA
+    c.data.root = ""  # dataset folder (docs/dataset_format.md); set with --config.data.root=DATA
     c.data.split = "train"
     c.data.cache_dir = ""  # derived-data cache; "" means DATA/cache
     c.data.window_stride = 4  # model frames between training-window starts (one token)

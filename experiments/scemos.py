@@ -131,8 +131,9 @@ def get_config(arg=None):
         c.evaluate.max_frames = 200
         c.evaluate.seeds = 1  # the demo's 15 minutes: one seed, intervals over cases only
     elif variant == "synthetic":
-        # The real run of issue 5 §5, sized to finish in about two hours on the 2-core CPU sandbox
-        # (BENCHMARKS.md has the measured stage times): models between demo and paper widths, a few
+        # The real run (the whole pipeline on the synthetic world), sized to finish in about two
+        # hours on the 2-core CPU sandbox (BENCHMARKS.md has the measured stage times): models
+        # between demo and paper widths, a few
         # thousand steps each. The single-model `synthetic` configs keep their longer schedules for
         # machines with more cores.
         for block in (c.tokenizer, c.baselines.a1_tokenizer):

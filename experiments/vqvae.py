@@ -15,7 +15,7 @@ def get_config(arg=None):
     c = common.base_config("vqvae")
     c.variant = variant
 
-    # Paper (PAPER.md "Loss & Training"): Adam 1e-5, batch 128, ~700k iterations.
+    # The paper (SceMoS, CVPR 2026), Loss & Training: Adam 1e-5, batch 128, ~700k iterations.
     # Model keys are those of scemos_jax.models.registry (docs/models.md); scene.repr/fusion/grid
     # come from the top-level `scene` block so data and model never disagree.
     m = c.model = type(c)()
@@ -28,7 +28,7 @@ def get_config(arg=None):
     m.dilation_growth = 3
     m.norm = "none"  # "none" | "layer" | "group"
     m.act = "relu"  # "relu" | "silu" | "gelu"
-    m.causal = True  # decoder causal in time (DESIGN §6)
+    m.causal = True  # decoder causal in time (docs/models.md)
     m.encoder_causal = False
     m.ema_decay = 0.99
     m.dead_fraction = 0.02  # a code whose EMA usage is below this share of Σc/K is re-seeded (models/quantizer.py)

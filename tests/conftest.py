@@ -3,8 +3,9 @@
 `tiny_dataset` is built once per session with the real DatasetWriter; tests that break a dataset
 copy it first (`broken_copy`).
 
-Speed (DESIGN §8): the session shares one persistent JAX compilation cache (a fresh temporary
-folder, removed at the end; set JAX_COMPILATION_CACHE_DIR to use your own), so that the same
+Speed (so the suite stays quick on a 2-core CPU): the session shares one persistent JAX compilation
+cache (a fresh temporary folder, removed at the end; set JAX_COMPILATION_CACHE_DIR to use your
+own), so that the same
 program compiled again (every `train()` call builds new jitted closures; a test's subprocesses
 compile what the test already compiled) is loaded instead of recompiled. Executables are keyed on
 the program, the XLA flags and the backend, so a hit runs exactly what a compile would give.

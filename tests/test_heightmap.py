@@ -45,7 +45,7 @@ def expected_heights(x, z):
 
 
 def reference_points(xz, yaw, grid, radius):
-    """float64 world points by the explicit DESIGN §3 formula, looping over cells."""
+    """float64 world points by the explicit body-frame formula (docs/conventions.md), looping over cells."""
     off = cell_offsets(grid, radius)
     pts = np.zeros((len(xz), grid, grid, 2))
     for n in range(len(xz)):

@@ -1,4 +1,4 @@
-"""The 22-joint SMPL body skeleton shared by every part of the project (DESIGN §3).
+"""The 22-joint SMPL body skeleton shared by every part of the project (docs/conventions.md).
 
 Axes: y up, metres. A body with yaw 0 faces +z; its left is +x.
 """

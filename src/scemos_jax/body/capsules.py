@@ -1,5 +1,5 @@
-"""The capsule body (DESIGN §3): one radius per bone, shared by the data generator, the metrics
-and the tests for contact and penetration.
+"""The capsule body (joint indices as in docs/conventions.md): one radius per bone, shared by the
+data generator, the metrics and the tests for contact and penetration.
 
 A capsule is the set of points within `radius` of the segment joint_a -> joint_b (a sphere when
 a == b). Radii are small enough that a body resting on a seat or a bed touches it without entering

@@ -1,4 +1,7 @@
-"""Plain data types of the dataset API (DESIGN §4). Shared by the writer, the reader and the generators."""
+"""Plain data types of the dataset API (docs/dataset_format.md).
+
+Shared by the writer, the reader and the generators.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The evaluation manifest (DESIGN §7): the cases every method is run on, built once from the test split.
+"""The evaluation manifest (docs/evaluation.md): the cases every method is run on, built once
+from the test split.
 
 W/manifest.json = {"format": "scemos-eval-manifest", "version": 1, "dataset": <dataset identity>,
 "split": "test", "fps": model fps, "params": {max_cases, max_frames, min_frames, seed}, "counts":

@@ -1,7 +1,7 @@
 """1D temporal building blocks shared by the tokenizer, the refiner and the evaluator.
 
 All tensors are channels-last: (B, T, C). A causal layer's output at frame t depends only on
-inputs at frames <= t (left padding), which the tokenizer's decoder relies on (DESIGN §6).
+inputs at frames <= t (left padding), which the tokenizer's decoder relies on (docs/models.md).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Body heading (yaw) per frame from the hip and shoulder "across" vectors (DESIGN §3).
+"""Body heading (yaw) per frame from the hip and shoulder "across" vectors (docs/conventions.md).
 
 across = (L hip - R hip) + (L shoulder - R shoulder) points to the body's left; with left =
 (cos θ, 0, -sin θ) the heading is θ = atan2(-across_z, across_x). When the across vector is nearly

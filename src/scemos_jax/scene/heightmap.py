@@ -1,4 +1,4 @@
-"""Body-frame height maps of a scene (DESIGN §3), ray cast with Embree.
+"""Body-frame height maps of a scene (docs/conventions.md), ray cast with Embree.
 
 Cell (i, j) of a g×g map has its centre at forward offset v_i and left offset u_j from the root's
 ground projection, v_k = u_k = ((k + 0.5)/g · 2 − 1)·r: row i runs from behind to ahead, column j

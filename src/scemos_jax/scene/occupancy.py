@@ -1,7 +1,7 @@
 """Body-frame local occupancy grids (the voxel ablation, A3), by crossing counts along vertical lines.
 
 Grid: g×g×g voxels; voxel (i, j, k) has its centre at forward offset v_i, left offset u_j (the
-height map's cells, DESIGN §3) and height y_k = (k + 0.5)/g · height, so k runs from the floor up.
+height map's cells, docs/conventions.md) and height y_k = (k + 0.5)/g · height, so k runs from the floor up.
 
 Method (true occupancy, not a height map): for every (i, j) column a ray starts above the whole
 scene and is cast straight down repeatedly through every surface (the next cast starts just below
