@@ -43,3 +43,20 @@ def test_a_retired_key_says_what_replaced_it():
 def test_build_loss_binds_weights():
     fn = registry.build_loss("vqvae", ml_collections.ConfigDict({"beta": 0.25, "lambda_vel": 0.0}))
     assert fn.func is vqvae_loss and fn.keywords == {"beta": 0.25, "lambda_vel": 0.0}
+
+
+def test_build_model_from_a_whole_config_follows_its_scene_and_encoder_blocks():
+    from scemos_jax.configs import load_config
+
+    # A1 is the scene-agnostic tokenizer: its top-level scene block says so, not its model block.
+    assert registry.build_model("vqvae", load_config("vqvae:a1")).scene_repr == "none"
+    tiny = load_config("vqvae:tiny")
+    model = registry.build_model("vqvae", tiny)
+    assert (model.scene_repr, model.scene_grid) == (tiny.scene.repr, tiny.scene.grid)
+    planner_cfg = load_config("planner:tiny")
+    planner = registry.build_model("planner", planner_cfg)
+    assert planner.bev_encoder == ("cnn" if planner_cfg.encoders.bev == "cnn" else "features")
+    # The package exposes the builders and the modules.
+    import scemos_jax.models as models
+
+    assert isinstance(models.build_model("refiner", load_config("refiner:tiny")), models.TrajectoryRefiner)

@@ -16,7 +16,7 @@ from scemos_jax.data.prepare import prepare
 from scemos_jax.data.tokenizer_run import chunk_plan
 from scemos_jax.data.tokens import TokenStore, tokens_dir
 from scemos_jax.errors import ScemosError
-from scemos_jax.train.task_vqvae import build_model
+from scemos_jax.models.registry import build_model
 
 
 @pytest.fixture(scope="session")
@@ -48,7 +48,7 @@ def test_tokens_cover_every_sequence(tokenized, capsys):
     assert store.recon.shape == (4 * store.codes.shape[0], 263) and np.isfinite(store.recon).all()
     assert 0 <= store.codes.min() and store.codes.max() < 32
     # the first window of a sequence, encoded directly, gives the stored codes
-    model = build_model(config)
+    model = build_model("vqvae", config)
     variables = {"params": state.params, **state.extra}
     rows = motion.rows(motion.by_id["a_long"])
     x = (np.asarray(motion.features[rows.start:rows.start + 80]) - motion.stats.mean) / motion.stats.std
@@ -174,7 +174,7 @@ def test_goal_validation_reports_error_and_chance(tokenized):
                          "--config.model.loss.goal_weight=0.1")
     config.data.bev_capture_stride = 150
     prepare(config, workers=1, progress=False, log=lambda _: None)
-    model = task_planner.build_model(config)
+    model = build_model("planner", config)
     assert model.predict_goal
     row = next(pipeline.make_eval_iterator(config, "planner", 2))
     variables = numpy_variables(model, row["tokens"], row["text"], row["text_mask"], row["bev_image"])

@@ -80,9 +80,9 @@ def tokenize_workdir(workdir: str, overrides=(), batch: int = 16, progress: bool
 def _write_tokens(config, workdir: str, step: int, digest: str, out: str, batch: int, progress: bool) -> None:
     import jax
 
-    from scemos_jax.train.task_vqvae import build_model
+    from scemos_jax.models.registry import build_model
 
-    model = build_model(config)
+    model = build_model("vqvae", config)
     variables = restore_variables(workdir, step)
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     window, fpt = int(config.data.window), int(config.data.frames_per_token)

@@ -15,11 +15,10 @@ class MotionEmbedder:
 
     def __init__(self, evaluator_workdir, stats):
         from scemos_jax.generate.load import restore_variables
-        from scemos_jax.models.registry import build_evaluator
-        from scemos_jax.train.tasks import model_block
+        from scemos_jax.models.registry import build_model
 
         self.config, variables = restore_variables(evaluator_workdir, "evaluator")
-        self.model = build_evaluator(model_block(self.config))
+        self.model = build_model("evaluator", self.config)
         self.window = int(self.config.data.window)
         self.mean, self.std = np.asarray(stats.mean, np.float32), np.asarray(stats.std, np.float32)
         params = {"params": variables["params"]}

@@ -165,9 +165,7 @@ def _image_encoder(config):
 
 def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, text_encoder: Any = None) -> Models:
     """The models of pipeline workdir W (layout above). `text_encoder` replaces the config's one."""
-    from scemos_jax.train import task_planner, task_vqvae
-    from scemos_jax.train.tasks import model_block
-    from scemos_jax.models.registry import build_refiner
+    from scemos_jax.models.registry import build_model
 
     root = pathlib.Path(workdir).resolve()
     if not root.is_dir():
@@ -183,9 +181,9 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
     refiner = refiner_params = None
     if (root / REFINER).is_dir():
         rf_cfg, rf_vars = restore_variables(root / REFINER, EXPECTED_TASK[REFINER])
-        refiner, refiner_params = build_refiner(model_block(rf_cfg)), rf_vars["params"]
-    vqvae = task_vqvae.build_model(vq_cfg)
-    planner = task_planner.build_model(pl_cfg)
+        refiner, refiner_params = build_model("refiner", rf_cfg), rf_vars["params"]
+    vqvae = build_model("vqvae", vq_cfg)
+    planner = build_model("planner", pl_cfg)
     if int(planner.codebook_size) != int(vqvae.codebook_size):
         raise DataError(f"{root}: planner codebook_size {planner.codebook_size} != tokenizer's {vqvae.codebook_size}")
     if not vqvae.causal:

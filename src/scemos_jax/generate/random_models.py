@@ -46,9 +46,7 @@ def random_models(variant: str = "paper", text_encoder=None, seed: int = 0) -> M
     text_encoder: anything with `.encode(texts, max_length)`; its width must be the planner config's
     encoders.text_dim (MiniLM's 384 by default). Statistics are identity (mean 0, std 1).
     """
-    from scemos_jax.models.registry import build_refiner
-    from scemos_jax.train import task_planner, task_vqvae
-    from scemos_jax.train.tasks import model_block
+    from scemos_jax.models.registry import build_model
 
     vq_cfg = load_config(f"vqvae:{variant}")
     pl_cfg = load_config(f"planner:{variant}")
@@ -59,7 +57,7 @@ def random_models(variant: str = "paper", text_encoder=None, seed: int = 0) -> M
         text_encoder = load_text_encoder("minilm")
     pl_cfg.encoders.text_dim = int(getattr(text_encoder, "dim", pl_cfg.encoders.text_dim))
     pl_cfg.model.codebook_size = int(vq_cfg.model.codebook_size)
-    planner = task_planner.build_model(pl_cfg)
+    planner = build_model("planner", pl_cfg)
     data = pl_cfg.data
     window = int(data.tokens_per_window)
     # Small velocities keep random-weight motions inside the room (std 0.1 on every channel).
@@ -68,9 +66,9 @@ def random_models(variant: str = "paper", text_encoder=None, seed: int = 0) -> M
     vq_vars, pl_params, rf_params = jax.device_put((_variables(vq_cfg, seed), _variables(pl_cfg, seed + 1)["params"],
                                                     _variables(rf_cfg, seed + 2)["params"]))
     return Models(
-        vqvae=task_vqvae.build_model(vq_cfg), vqvae_vars=vq_vars,
+        vqvae=build_model("vqvae", vq_cfg), vqvae_vars=vq_vars,
         planner=planner, planner_params=pl_params,
-        refiner=build_refiner(model_block(rf_cfg)), refiner_params=rf_params,
+        refiner=build_model("refiner", rf_cfg), refiner_params=rf_params,
         stats=stats, text_encoder=text_encoder, image_encoder=None,
         fps=float(vq_cfg.data.fps), grid=int(vq_cfg.scene.grid), radius=float(vq_cfg.scene.radius),
         ceiling_cut=float(vq_cfg.scene.ceiling_cut), text_len=int(data.text_len), bev_size=int(data.bev_size),

@@ -1,6 +1,7 @@
 """Build the models and their loss functions from ml_collections config blocks.
 
-Each builder reads one model block (e.g. `config.model`); missing keys take the paper defaults,
+`build_model(kind, config)` builds a model from a whole experiment config (or a bare model
+block). Each builder reads one model block (e.g. `config.model`); missing keys take the paper defaults,
 unknown keys raise ScemosError (a typo must not silently fall back to a default). The keys are the
 tables in docs/models.md. `build_loss(kind, loss_cfg)` binds a `loss` block's weights.
 """
@@ -99,11 +100,37 @@ LOSSES: dict[str, Callable[..., Any]] = {
     "refiner": losses.refiner_loss, "evaluator": losses.evaluator_loss}
 
 
-def build_model(kind: str, cfg: Any) -> Any:
-    """The model of `kind` ∈ {vqvae, planner, refiner, evaluator} from its config block."""
+def build_model(kind: str, config: Any) -> Any:
+    """The model of `kind` ∈ {vqvae, planner, refiner, evaluator}.
+
+    `config` is a whole experiment config (what `configs.load_config` returns, or a workdir's
+    config.json): its `model` block, completed by the top-level blocks that decide the model (the
+    tokenizer's `scene` block; the planner's `encoders.bev` and, through `model.loss.goal_weight`,
+    its goal head), so every variant builds the model it trains. A bare model block (no `model`
+    key) is built as it is.
+    """
     if kind not in BUILDERS:
         raise ScemosError(f"unknown model kind {kind!r}; choose one of {sorted(BUILDERS)}")
-    return BUILDERS[kind](cfg)
+    return BUILDERS[kind](model_block(kind, config))
+
+
+def model_block(kind: str, config: Any) -> dict[str, Any]:
+    """The block `build_model` builds `kind` from (see there); without the loss weights."""
+    full = _as_dict(config)
+    if not isinstance(full.get("model"), Mapping):
+        return full
+    block = dict(full["model"])
+    loss = dict(block.pop("loss", None) or {})
+    if kind == "vqvae" and "scene" in full:
+        scene = full["scene"]
+        block["scene"] = {**dict(block.get("scene", {})), "repr": scene["repr"], "fusion": scene["fusion"],
+                          "grid": int(scene["grid"])}
+    if kind == "planner":
+        if "encoders" in full:
+            block["bev_encoder"] = "cnn" if full["encoders"]["bev"] == "cnn" else "features"
+        # the goal head exists only where it is trained, so planners trained without it still load
+        block["predict_goal"] = float(loss.get("goal_weight", 0.0) or 0.0) > 0
+    return block
 
 
 def build_loss(kind: str, loss_cfg: Any = None) -> Callable[..., Any]:

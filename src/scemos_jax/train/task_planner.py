@@ -6,16 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from scemos_jax.models.registry import build_loss, build_planner
-from scemos_jax.train.tasks import Task, init_rngs, loss_block, model_block, pipeline_data
-
-
-def build_model(config):
-    block = model_block(config)
-    block["bev_encoder"] = "cnn" if config.encoders.bev == "cnn" else "features"
-    # the goal head exists only where it is trained, so planners trained without it still load
-    block["predict_goal"] = float(loss_block(config).get("goal_weight", 0.0) or 0.0) > 0
-    return build_planner(block)
+from scemos_jax.models.registry import build_loss, build_model
+from scemos_jax.train.tasks import Task, init_rngs, loss_block, pipeline_data
 
 
 def batch_spec(config) -> dict:
@@ -31,7 +23,7 @@ def batch_spec(config) -> dict:
 
 
 def make_task(config) -> Task:
-    model = build_model(config)
+    model = build_model("planner", config)
     loss = build_loss("planner", loss_block(config))
 
     def init_variables(rng, batch):
@@ -56,7 +48,7 @@ def goal_validation(config, variables, batch_size: int = 32, split: str = "val")
     from scemos_jax.data import pipeline
     from scemos_jax.models.losses import goal_errors
 
-    model = build_model(config)
+    model = build_model("planner", config)
     reference = jnp.asarray(train_goal_mean(config))
 
     @jax.jit

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from scemos_jax.models.registry import build_loss, build_refiner
-from scemos_jax.train.tasks import Task, init_rngs, loss_block, model_block, pipeline_data
+from scemos_jax.models.registry import build_loss, build_model
+from scemos_jax.train.tasks import Task, init_rngs, loss_block, pipeline_data
 
 
 def batch_spec(config) -> dict:
@@ -15,7 +15,7 @@ def batch_spec(config) -> dict:
 
 
 def make_task(config) -> Task:
-    model = build_refiner(model_block(config))
+    model = build_model("refiner", config)
     loss = build_loss("refiner", loss_block(config))
 
     def init_variables(rng, batch):

@@ -9,15 +9,8 @@ import functools
 import numpy as np
 
 from scemos_jax.models import losses
-from scemos_jax.models.registry import build_loss, build_vqvae
-from scemos_jax.train.tasks import Task, init_rngs, loss_block, model_block, pipeline_data
-
-
-def build_model(config):
-    block = model_block(config)
-    block["scene"] = {**block.get("scene", {}), "repr": config.scene.repr, "fusion": config.scene.fusion,
-                      "grid": int(config.scene.grid)}
-    return build_vqvae(block)
+from scemos_jax.models.registry import build_loss, build_model
+from scemos_jax.train.tasks import Task, init_rngs, loss_block, pipeline_data
 
 
 def batch_spec(config) -> dict:
@@ -33,7 +26,7 @@ def batch_spec(config) -> dict:
 
 
 def make_task(config) -> Task:
-    model = build_model(config)
+    model = build_model("vqvae", config)
     loss = functools.partial(build_loss("vqvae", loss_block(config)), fps=float(config.data.fps))
 
     def init_variables(rng, batch):

@@ -93,12 +93,5 @@ def init_rngs(rng: jax.Array) -> dict[str, jax.Array]:
     return {"params": k_params, "dropout": k_dropout, "reset": k_reset}
 
 
-def model_block(config: ml_collections.ConfigDict) -> dict:
-    """config.model as a plain dict without its `loss` sub-block."""
-    block = config.model.to_dict()
-    block.pop("loss", None)
-    return block
-
-
 def loss_block(config: ml_collections.ConfigDict) -> dict:
     return dict(config.model.get("loss", ml_collections.ConfigDict()).to_dict())
