@@ -84,7 +84,7 @@ def test_overrides_are_parsed_to_the_field_type():
     ("--config.total_steps=ten", "expected an int"),
     ("--config.model.causal=maybe", "expected a bool"),
     ("--config.optimizer=3", "names a group"),
-    ("--config.seed", "expected --config.KEY=VALUE"),
+    ("--config.seed", "needs a value"),
 ])
 def test_bad_overrides_are_clear_errors(override, message):
     with pytest.raises(ScemosError, match=message):
@@ -111,3 +111,36 @@ def test_saved_config_round_trips_through_the_workdir(tmp_path):
     assert config_differences(c, back) == ["optimizer.lr"]
     with pytest.raises(ScemosError, match="not a training workdir"):
         config_from_workdir(tmp_path / "empty")
+
+
+def test_command_line_overrides_take_the_config_flag_syntax():
+    from scemos_jax.cli import split_overrides
+
+    rest, overrides = split_overrides(["train", "--config", "vqvae:tiny", "--config.seed", "7",
+                                       "--config.model.causal", "--noconfig.plot_every_checkpoint",
+                                       "--config.optimizer.lr=1e-4", "--config.optimizer.warmup_steps", "-1",
+                                       "--workdir", "W"])
+    assert rest == ["train", "--config", "vqvae:tiny", "--workdir", "W"]
+    assert overrides == ["seed=7", "model.causal", "plot_every_checkpoint=false", "optimizer.lr=1e-4",
+                         "optimizer.warmup_steps=-1"]
+    c = load_config(f"{EXP}/vqvae.py:tiny", [o for o in overrides if "warmup" not in o])
+    assert c.seed == 7 and c.model.causal is True and c.plot_every_checkpoint is False
+
+
+def test_a_command_without_a_config_refuses_overrides(tmp_path, capsys):
+    from scemos_jax.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["synth", "--out", str(tmp_path / "d"), "--scenes", "1", "--config.foo=1"])
+    assert exit_info.value.code == 2 and "takes no config" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+
+
+def test_help_with_a_config_lists_its_keys(capsys):
+    from scemos_jax.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--config", "vqvae:tiny", "--help"])
+    out = capsys.readouterr().out
+    assert exit_info.value.code == 0 and "config keys of vqvae:tiny" in out
+    assert "  optimizer.lr = " in out and "  scene.grid = " in out

@@ -1,7 +1,8 @@
 """The `scemos` command. Each subcommand lives in `scemos_jax/commands/<name>.py`.
 
 A command module defines `NAME` (the subcommand, e.g. "check-data"), `HELP` (one line),
-`add_arguments(parser)` and `run(args) -> int`. Modules are discovered, so adding a command
+`add_arguments(parser)` and `run(args) -> int`, and `TAKES_CONFIG_OVERRIDES = True` when it reads
+`args.config_overrides` (any other command refuses `--config.*`). Modules are discovered, so adding a command
 never edits this file. The command line only parses and delegates.
 """
 
@@ -32,6 +33,10 @@ def _command_modules():
             yield module
 
 
+def _takes_config(name: str) -> bool:
+    return any(m.NAME == name and getattr(m, "TAKES_CONFIG_OVERRIDES", False) for m in _command_modules())
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="scemos",
@@ -42,19 +47,70 @@ def build_parser() -> argparse.ArgumentParser:
     for module in _command_modules():
         p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+        p.set_defaults(_run=module.run, _module=module)
     return parser
+
+
+def split_overrides(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(the other arguments, the config overrides as "key=value" / "key" strings), in the syntax of
+    ml_collections' config flags: `--config.key=value`, `--config.key value`, `--config.flag` (a bool
+    set true) and `--noconfig.flag` (set false)."""
+    rest, overrides, i = [], [], 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg.startswith("--noconfig."):
+            key = arg[len("--noconfig."):]
+            if not key or "=" in key:
+                raise ScemosError(f"bad override {arg!r}: --noconfig.FLAG takes no value")
+            overrides.append(f"{key}=false")
+        elif arg.startswith("--config."):
+            item = arg[len("--config."):]
+            if "=" not in item and i + 1 < len(argv) and not argv[i + 1].startswith("--"):
+                item, i = f"{item}={argv[i + 1]}", i + 1
+            overrides.append(item)
+        else:
+            rest.append(arg)
+        i += 1
+    return rest, overrides
+
+
+def _print_config_keys(command_argv: list[str]) -> None:
+    """After `--help` of a command given `--config SPEC`: the keys it may override, with their values."""
+    from scemos_jax import configs
+
+    spec = next((command_argv[i + 1] for i, a in enumerate(command_argv[:-1]) if a == "--config"), None)
+    spec = spec or next((a.split("=", 1)[1] for a in command_argv if a.startswith("--config=")), None)
+    if not spec:
+        print("\n(give --config SPEC with --help to list that config's overridable keys)")
+        return
+    try:
+        flat = configs.flatten(configs.load_config(spec))
+    except ScemosError as exc:
+        print(f"\n(cannot list the keys of {spec}: {exc})")
+        return
+    print(f"\nconfig keys of {spec} (override with --config.KEY=VALUE, --config.FLAG, --noconfig.FLAG):")
+    for key, value in flat.items():
+        print(f"  {key} = {value!r}")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
-    # `--config.key=value` overrides are passed through to commands that take a config.
-    overrides = [a for a in extra if a.startswith("--config.")]
-    unknown = [a for a in extra if not a.startswith("--config.")]
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        argv, overrides = split_overrides(argv)
+    except ScemosError as exc:
+        parser.error(str(exc))
+    try:
+        args, unknown = parser.parse_known_args(argv)
+    except SystemExit:
+        if any(a in ("-h", "--help") for a in argv) and len(argv) > 1 and _takes_config(argv[0]):
+            _print_config_keys(argv)
+        raise
     if unknown:
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
-    args.config_overrides = overrides
+    if overrides and not getattr(args._module, "TAKES_CONFIG_OVERRIDES", False):
+        parser.error(f"scemos {args.command} takes no config: --config.{overrides[0].split('=')[0]} does not apply")
+    args.config_overrides = [f"--config.{o}" for o in overrides]
     try:
         code = int(args._run(args) or 0)
         sys.stdout.flush()  # a reader that went away (`scemos check-data D | head`) shows here, not at exit

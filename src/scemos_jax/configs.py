@@ -1,4 +1,6 @@
-"""Experiment configs: load `experiments/FILE.py[:variant]` (or a shipped one by name, `vqvae:tiny`), apply `--config.a.b=value` overrides, save.
+"""Experiment configs: load `experiments/FILE.py[:variant]` (or a shipped one by name, `vqvae:tiny`),
+apply overrides in ml_collections' config-flag syntax (`--config.a.b=value`, `--config.a.b value`,
+`--config.flag`, `--noconfig.flag`; the command line turns them into `a.b=value` strings), save.
 
 A config file is a Python module with `get_config(arg=None) -> ml_collections.ConfigDict`. Overrides
 are parsed to the type of the field they replace, so `--config.optimizer.lr=1e-4` stays a float and
@@ -185,7 +187,7 @@ def apply_overrides(config: ml_collections.ConfigDict, overrides: Iterable[str])
     for raw in overrides:
         item = raw[len("--config."):] if raw.startswith("--config.") else raw
         key, sep, text = item.partition("=")
-        if not sep or not key:
+        if not key:
             raise ScemosError(f"bad override {raw!r}: expected --config.KEY=VALUE")
         parts = key.split(".")
         node = config
@@ -198,10 +200,26 @@ def apply_overrides(config: ml_collections.ConfigDict, overrides: Iterable[str])
             raise ScemosError(f"unknown config key {key!r}")
         if isinstance(node[leaf], ml_collections.ConfigDict):
             raise ScemosError(f"--config.{key} names a group, not a value")
+        if not sep:  # a bare --config.FLAG sets a bool true, as ml_collections' config flags do
+            if not isinstance(node[leaf], bool):
+                raise ScemosError(f"--config.{key} needs a value (--config.{key}=VALUE): it is not a bool")
+            text = "true"
         value = _parse_value(text, node[leaf], key)
         with node.unlocked():
             node[leaf] = value
     validate_config(config)
+
+
+def flatten(config: ml_collections.ConfigDict, prefix: str = "") -> dict[str, Any]:
+    """{"a.b.c": value} of every leaf, in the config's order (what `--config.a.b.c` overrides)."""
+    out: dict[str, Any] = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, ml_collections.ConfigDict):
+            out.update(flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
 
 
 def config_to_json(config: ml_collections.ConfigDict) -> str:

@@ -11,6 +11,7 @@ from scemos_jax.errors import ScemosError
 
 NAME = "bench"
 HELP = "measure throughput and latency (one JSON line per result)"
+TAKES_CONFIG_OVERRIDES = True  # --config.KEY=VALUE applies to its config
 
 
 def _available() -> list[str]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 NAME = "evaluate"
 HELP = "generate for every manifest case, compute every metric, write report.json and report.md"
+TAKES_CONFIG_OVERRIDES = True  # --config.KEY=VALUE applies to its config
 
 
 def add_arguments(parser) -> None:

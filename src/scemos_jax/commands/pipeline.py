@@ -4,6 +4,7 @@ from __future__ import annotations
 
 NAME = "pipeline"
 HELP = "run every stage (prepare, tokenizer, tokenize, planner, refiner, evaluator, baselines, evaluate); reruns resume"
+TAKES_CONFIG_OVERRIDES = True  # --config.KEY=VALUE applies to its config
 
 
 def add_arguments(parser) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 NAME = "prepare"
 HELP = "fill the feature cache beside the dataset (motion features, statistics, texts, BEVs)"
+TAKES_CONFIG_OVERRIDES = True  # --config.KEY=VALUE applies to its config
 
 
 def add_arguments(parser) -> None:

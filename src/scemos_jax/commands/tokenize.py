@@ -4,6 +4,7 @@ from __future__ import annotations
 
 NAME = "tokenize"
 HELP = "encode every sequence with the tokenizer trained in WORKDIR (codes + reconstructions, under W/tokens/)"
+TAKES_CONFIG_OVERRIDES = True  # --config.KEY=VALUE applies to its config
 
 
 def add_arguments(parser) -> None:

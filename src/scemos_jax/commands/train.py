@@ -10,6 +10,7 @@ NAME = "train"
 # The folders train() writes in WORKDIR (checkpoints, TensorBoard events, PNG curves).
 TRAIN_FOLDERS = ("checkpoints", "events", "plots")
 HELP = "train one model (tokenizer, planner, refiner or evaluator) from a config; reruns resume"
+TAKES_CONFIG_OVERRIDES = True  # --config.KEY=VALUE applies to its config
 
 
 def add_arguments(parser) -> None:
