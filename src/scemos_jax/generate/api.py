@@ -1,7 +1,7 @@
 """`generate(...)`: text + scene -> world joints, for a batch of scenes at once.
 
     from scemos_jax.generate import load_models, generate
-    models = load_models("runs/demo")
+    models = load_models("runs/demo/work")
     [motion] = generate(models, [scene], ["walk to the sofa and sit down"], frames=80, seed=0)
     motion.joints  # (T, 22, 3) metres, world frame, at motion.fps
 
