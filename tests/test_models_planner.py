@@ -70,18 +70,24 @@ def test_padded_text_entries_are_ignored(inputs):
     np.testing.assert_allclose(out, base, rtol=1e-5, atol=1e-5)
 
 
+
+def decode_token_by_token(model, params, tokens, text, text_mask, bev, drop_t, drop_b, *goal):
+    """Logits (B, L, V) of feeding `tokens` one at a time through the KV cache, and the final cache."""
+    cache = jax.jit(functools.partial(init_cache, model))(params, text, text_mask, bev, drop_t, drop_b, *goal)
+    step = jax.jit(functools.partial(decode_step, model))
+    steps = []
+    for i in range(tokens.shape[1]):
+        logits, cache = step(params, tokens[:, i], cache)
+        steps.append(np.asarray(logits))
+    return np.stack(steps, axis=1), cache
+
 def test_kv_cache_decoding_equals_full_forward(inputs):
     model, variables, apply = built()
     tokens, text, text_mask, bev = inputs
     drop_t, drop_b = jnp.array([False, True]), jnp.array([True, False])
     full = np.asarray(apply(variables, tokens, text, text_mask, bev, drop_t, drop_b))
-    cache = jax.jit(functools.partial(init_cache, model))(variables["params"], text, text_mask, bev, drop_t, drop_b)
-    step = jax.jit(functools.partial(decode_step, model))
-    steps = []
-    for i in range(L):
-        logits, cache = step(variables["params"], tokens[:, i], cache)
-        steps.append(np.asarray(logits))
-    np.testing.assert_allclose(np.stack(steps, axis=1), full, rtol=1e-4, atol=1e-4)
+    steps, cache = decode_token_by_token(model, variables["params"], tokens, text, text_mask, bev, drop_t, drop_b)
+    np.testing.assert_allclose(steps, full, rtol=1e-4, atol=1e-4)
     assert int(cache["cursor"]["index"]) == L
 
 
@@ -242,14 +248,8 @@ def test_oracle_goal_is_a_prefix_token_and_cached_decoding_still_matches(inputs)
     apply = jax.jit(model.apply)
     drop_t, drop_b = jnp.array([False, True]), jnp.array([False, False])
     full = np.asarray(apply(variables, tokens, text, text_mask, bev, drop_t, drop_b, goal_xz=goal))
-    cache = jax.jit(functools.partial(init_cache, model))(variables["params"], text, text_mask, bev, drop_t, drop_b,
-                                                          goal)
-    step = jax.jit(functools.partial(decode_step, model))
-    steps = []
-    for i in range(L):
-        logits, cache = step(variables["params"], tokens[:, i], cache)
-        steps.append(np.asarray(logits))
-    np.testing.assert_allclose(np.stack(steps, axis=1), full, rtol=1e-4, atol=1e-4)
+    steps, _ = decode_token_by_token(model, variables["params"], tokens, text, text_mask, bev, drop_t, drop_b, goal)
+    np.testing.assert_allclose(steps, full, rtol=1e-4, atol=1e-4)
     moved = np.asarray(apply(variables, tokens, text, text_mask, bev, drop_t, drop_b, goal_xz=goal + 2.0))
     assert np.abs(moved - full).max() > 1e-4  # the goal conditions the plan
     # dropped with the BEV (the unconditional branch): the goal no longer matters
