@@ -70,7 +70,6 @@ def test_padded_text_entries_are_ignored(inputs):
     np.testing.assert_allclose(out, base, rtol=1e-5, atol=1e-5)
 
 
-
 def decode_token_by_token(model, params, tokens, text, text_mask, bev, drop_t, drop_b, *goal):
     """Logits (B, L, V) of feeding `tokens` one at a time through the KV cache, and the final cache."""
     cache = jax.jit(functools.partial(init_cache, model))(params, text, text_mask, bev, drop_t, drop_b, *goal)
