@@ -18,6 +18,8 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.checkpoint_every = 5_000
     c.keep_checkpoints = 3
     c.checkpoint_async = False  # orbax saves in the background while training goes on
+    c.eval_every = 0  # steps between validation losses (0: none); the best state goes to checkpoints_best/
+    c.eval_batches = 8  # the fixed validation set: the first full batches of the val split
     c.plot_every_checkpoint = True
 
     c.optimizer = ml_collections.ConfigDict()

@@ -72,6 +72,40 @@ def test_logged_metrics_are_the_mean_over_the_interval_and_resume_alike(tmp_path
     assert read_metrics(tmp_path / "resumed") == records
 
 
+def test_validation_while_training_logs_the_fixed_set_and_keeps_the_best_state(tmp_path):
+    from scemos_jax.train.checkpoint import saved_steps
+    from scemos_jax.train.loop import BEST_FOLDER, Validation
+    from scemos_jax.train.sharding import make_mesh
+
+    config = train_toy.toy_config(total_steps=12, log_every=3, checkpoint_every=6, eval_every=4, eval_batches=2)
+    task = train_toy.make_task(config)
+    state = train(config, tmp_path / "w", task, progress=False)
+    records = {r["step"]: r for r in read_metrics(tmp_path / "w")}
+    assert sorted(records) == [3, 4, 6, 8, 9, 12]  # evaluations end an interval too
+    evaluated = {s: r["val_loss"] for s, r in records.items() if "val_loss" in r}
+    assert sorted(evaluated) == [4, 8, 12] and all(np.isfinite(v) for v in evaluated.values())
+    # The fixed set: 2 full batches of 8 (the padded third is left out); the last figure is the
+    # evaluation-mode loss of the final state on exactly them.
+    validation = Validation(task, config, make_mesh(None))
+    assert len(validation.batches) == 2
+    rng = jax.random.PRNGKey(0)
+    assert validation.run(state, rng)["val_loss"] == pytest.approx(evaluated[12], rel=1e-6)
+    # The best state is kept apart from the newest checkpoints: the step of the lowest loss.
+    best_step = min(evaluated, key=evaluated.get)
+    assert saved_steps(tmp_path / "w") == [6, 12]  # the newest checkpoints, as without validation
+    best_dir = tmp_path / "w" / BEST_FOLDER
+    assert sorted(int(p.name) for p in best_dir.iterdir() if p.name.isdigit()) == [best_step]
+
+
+def test_eval_every_needs_a_task_with_a_validation_loss(tmp_path):
+    import dataclasses
+
+    config = train_toy.toy_config(total_steps=2, eval_every=1)
+    task = dataclasses.replace(train_toy.make_task(config), eval_fn=None)
+    with pytest.raises(ScemosError, match="no validation loss"):
+        train(config, tmp_path / "w", task, progress=False)
+
+
 def test_environment_events_plots_and_config_are_written(toy_run):
     workdir, config, _ = toy_run
     env = json.loads((workdir / "environment.json").read_text())

@@ -117,6 +117,19 @@ def make_data(config, local_batch, process_index, process_count):
     return iter(ds.to_iter_dataset(grain.ReadOptions(num_threads=1, prefetch_buffer_size=2)))
 
 
+def make_eval_data(config, local_batch, process_index, process_count):
+    """A held-out set of 20 examples in order, the last batch padded with rows of weight 0."""
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((20, IN_DIM)).astype(np.float32)
+    y = np.tanh(x @ np.random.default_rng(0).standard_normal((IN_DIM, OUT_DIM)).astype(np.float32))
+    for lo in range(0, len(x), local_batch):
+        n = min(local_batch, len(x) - lo)
+        pad = local_batch - n
+        yield {"x": np.concatenate([x[lo:lo + n], np.zeros((pad, IN_DIM), np.float32)]),
+               "y": np.concatenate([y[lo:lo + n], np.zeros((pad, OUT_DIM), np.float32)]),
+               "weight": np.array([1.0] * n + [0.0] * pad, np.float32)}
+
+
 def make_task(config=None, data=None):
     from scemos_jax.train.tasks import Task
 
@@ -130,8 +143,13 @@ def make_task(config=None, data=None):
         loss = jnp.mean((pred - batch["y"]) ** 2)
         return loss, ({"mae": jnp.mean(jnp.abs(pred - batch["y"]))}, updates)
 
+    def eval_fn(variables, batch, rng):
+        pred = model.apply(variables, batch["x"], train=False)
+        return jnp.mean((pred - batch["y"]) ** 2), {"mae": jnp.mean(jnp.abs(pred - batch["y"]))}
+
     return Task(name="toy", init_variables=init_variables, loss_fn=loss_fn, make_data=data or make_data,
-                batch_spec={"x": ((IN_DIM,), np.float32), "y": ((OUT_DIM,), np.float32)})
+                batch_spec={"x": ((IN_DIM,), np.float32), "y": ((OUT_DIM,), np.float32)},
+                eval_fn=eval_fn, make_eval_data=make_eval_data)
 
 
 def main(argv=None) -> int:

@@ -113,8 +113,8 @@ def load_config(spec: str, overrides: Iterable[str] = ()) -> ml_collections.Conf
 _POSITIVE_INTS = ("total_steps", "batch_size", "batch", "window", "window_stride", "tokens_per_window",
                   "frames_per_token", "sequence_tokens", "log_every", "checkpoint_every", "bev_stride",
                   "bev_capture_stride", "bev_spp", "bev_size", "grid", "text_len", "max_cases", "max_frames",
-                  "min_frames", "keep_checkpoints")  # keep_checkpoints 0 would delete the trained model
-_NON_NEGATIVE_INTS = ("num_workers", "prefetch", "warmup_steps", "bev_every")
+                  "min_frames", "keep_checkpoints", "eval_batches")  # keep_checkpoints 0 would delete the trained model
+_NON_NEGATIVE_INTS = ("num_workers", "prefetch", "warmup_steps", "bev_every", "eval_every")
 _POSITIVE_NUMBERS = ("fps", "lr", "radius", "ceiling_cut")
 
 

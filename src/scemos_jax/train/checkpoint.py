@@ -45,8 +45,9 @@ def saved_steps(workdir: str | pathlib.Path) -> list[int]:
 class Checkpointer:
     """Saves every call (the loop decides when), keeps the newest `keep`, restores the newest good one."""
 
-    def __init__(self, workdir: str | pathlib.Path, keep: int, asynchronous: bool = False):
-        self.directory = pathlib.Path(workdir).resolve() / "checkpoints"
+    def __init__(self, workdir: str | pathlib.Path, keep: int, asynchronous: bool = False,
+                 folder: str = "checkpoints"):
+        self.directory = pathlib.Path(workdir).resolve() / folder
         if int(keep) < 1:  # orbax would delete every checkpoint, the trained model with them
             raise ScemosError(f"keep_checkpoints must be >= 1 (the newest checkpoint is the trained model), got {keep}")
         self.keep, self.asynchronous = int(keep), bool(asynchronous)

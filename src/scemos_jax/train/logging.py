@@ -109,7 +109,8 @@ class MetricsLogger:
         self._file.flush()
         for k, v in record.items():
             if k != "step" and math.isfinite(v):
-                self._tb.add_scalar(f"train/{k}", v, int(step))
+                tag = f"val/{k[len('val_'):]}" if k.startswith("val_") else f"train/{k}"
+                self._tb.add_scalar(tag, v, int(step))
         return record
 
     def flush(self) -> None:

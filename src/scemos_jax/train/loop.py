@@ -85,6 +85,42 @@ class MetricsInterval:
         return mean, first
 
 
+BEST_FOLDER = "checkpoints_best"  # the state of the lowest validation loss so far
+
+
+class Validation:
+    """A fixed set of validation batches, the same at every evaluation: the first `eval_batches`
+    full batches of the task's ordered pass over the val split (a padded tail batch is left out),
+    and the jitted evaluation-mode loss. `run` -> {"val_loss", "val_<metric>": mean over them}."""
+
+    def __init__(self, task: Task, config, mesh):
+        wanted = int(config.get("eval_batches", 8))
+        local = local_batch_size(int(config.batch_size), mesh)
+        self.batches = []
+        for batch in task.make_eval_data(config, local, jax.process_index(), jax.process_count()):
+            if "weight" in batch and not (batch["weight"] > 0).all():
+                continue
+            self.batches.append(shard_batch({k: v for k, v in batch.items() if k != "weight"}, mesh))
+            if len(self.batches) == wanted:
+                break
+        if not self.batches:
+            raise ScemosError(f"eval_every: the val split gives no full batch of {config.batch_size} "
+                              f"{task.name} examples; lower batch_size or set eval_every=0")
+
+        def evaluate(params, extra, batch, rng):
+            loss, metrics = task.eval_fn({"params": params, **extra}, batch, rng)
+            return {"loss": loss, **metrics}
+
+        self._evaluate = jax.jit(evaluate, out_shardings=replicated(mesh))
+
+    def run(self, state: TrainState, rng) -> dict:
+        total = None
+        for batch in self.batches:
+            metrics = self._evaluate(state.params, state.extra, batch, rng)
+            total = metrics if total is None else _add_metrics(total, metrics)
+        return {f"val_{k}": float(v) / len(self.batches) for k, v in host_copy(total).items()}
+
+
 def init_state(config, task: Task, tx, mesh, sample_batch) -> TrainState:
     """A fresh, replicated state from the seed and a sample batch (only its shapes matter)."""
     key = replicate(jax.random.PRNGKey(int(config.seed)), mesh)
@@ -96,7 +132,7 @@ def init_state(config, task: Task, tx, mesh, sample_batch) -> TrainState:
 
 
 TRAIN_OUTPUTS = (configs.CONFIG_FILENAME, run_logging.METRICS_FILENAME, run_logging.ENVIRONMENT_FILENAME,
-                 "checkpoints", "events", "plots")  # what train() writes in WORKDIR
+                 "checkpoints", BEST_FOLDER, "events", "plots")  # what train() writes in WORKDIR
 
 
 def is_training_config(data) -> bool:
@@ -181,6 +217,15 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
     train_step = make_train_step(task, tx, schedule, mesh)
     rng = replicate(host_copy(state.rng), mesh)  # a separate buffer: the state's own is donated
     plot_each = bool(config.get("plot_every_checkpoint", True))
+    eval_every = int(config.get("eval_every", 0) or 0)
+    validation, best, best_checkpointer = None, math.inf, None
+    if eval_every:
+        if task.eval_fn is None or task.make_eval_data is None:
+            raise ScemosError(f"eval_every: the {task.name} task has no validation loss; set eval_every=0")
+        validation = Validation(task, config, mesh)
+        best = min((r["val_loss"] for r in run_logging.read_metrics(workdir)
+                    if isinstance(r.get("val_loss"), float)), default=math.inf)  # records up to the resumed step
+        best_checkpointer = Checkpointer(workdir, 1, folder=BEST_FOLDER)
 
     bar = tqdm(total=total, initial=start, unit="step", dynamic_ncols=True,
                disable=not (progress and is_main), file=sys.stderr)
@@ -195,12 +240,15 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
             interval.add(metrics)  # stays on the device: no host sync between steps
             bar.update(1)
             saving = step % ckpt_every == 0 or step == total
-            if not (saving or step % log_every == 0):
+            evaluating = validation is not None and (step % eval_every == 0 or step == total)
+            if not (saving or evaluating or step % log_every == 0):
                 continue
             # An interval ends at every log and every checkpoint step, so a resumed run averages over
             # the same steps as an uninterrupted one.
             mean, first = interval.fetch(step)
             loss = float(mean["loss"])
+            if evaluating and math.isfinite(loss):
+                mean.update(validation.run(state, rng))
             logger.log(step, mean)
             if not math.isfinite(loss):
                 last = checkpointer.latest_step()
@@ -209,6 +257,11 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
                 raise TrainingDiverged(f"loss is {loss} {when}; stopped without saving "
                                        f"(last good checkpoint: {where})")
             bar.set_postfix(loss=f"{loss:.4g}", refresh=False)
+            if evaluating and mean["val_loss"] < best:
+                if not bool(host_copy(all_finite(state))):
+                    raise TrainingDiverged(f"the train state holds NaN/inf after step {step}; stopped without saving")
+                best = mean["val_loss"]
+                best_checkpointer.save(state, data_iter, config_json)
             if saving:
                 if not bool(host_copy(all_finite(state))):
                     raise TrainingDiverged(f"the train state holds NaN/inf after step {step} (loss {loss}); "
@@ -223,5 +276,7 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
         bar.close()
         logger.close()
         checkpointer.close()
+        if best_checkpointer is not None:
+            best_checkpointer.close()
     run_logging.plot_metrics(workdir)
     return state

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from scemos_jax.models.registry import build_loss, build_model
-from scemos_jax.train.tasks import Task, init_rngs, loss_block, pipeline_data
+from scemos_jax.train.tasks import Task, init_rngs, loss_block, pipeline_data, pipeline_eval_data
 
 
 def batch_spec(config) -> dict:
@@ -26,5 +26,10 @@ def make_task(config) -> Task:
         value, metrics = loss(model, variables, batch, rng, True)
         return value, (metrics, {})
 
+    def eval_fn(variables, batch, rng):
+        value, metrics = loss(model, variables, batch, rng, False)
+        return value, metrics
+
     return Task(name="evaluator", init_variables=init_variables, loss_fn=loss_fn,
-                make_data=pipeline_data("evaluator"), batch_spec=batch_spec(config))
+                make_data=pipeline_data("evaluator"), batch_spec=batch_spec(config),
+                eval_fn=eval_fn, make_eval_data=pipeline_eval_data("evaluator"))

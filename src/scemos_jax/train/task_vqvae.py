@@ -10,7 +10,7 @@ import numpy as np
 
 from scemos_jax.models import losses
 from scemos_jax.models.registry import build_loss, build_model
-from scemos_jax.train.tasks import Task, init_rngs, loss_block, pipeline_data
+from scemos_jax.train.tasks import Task, init_rngs, loss_block, pipeline_data, pipeline_eval_data
 
 
 def batch_spec(config) -> dict:
@@ -36,5 +36,10 @@ def make_task(config) -> Task:
         value, (metrics, codebook) = loss(model, variables, batch, rng, True)
         return value, (metrics, {"codebook": codebook})
 
+    def eval_fn(variables, batch, rng):
+        value, (metrics, _) = loss(model, variables, batch, rng, False)
+        return value, metrics
+
     return Task(name="vqvae", init_variables=init_variables, loss_fn=loss_fn,
-                make_data=pipeline_data("vqvae"), batch_spec=batch_spec(config))
+                make_data=pipeline_data("vqvae"), batch_spec=batch_spec(config),
+                eval_fn=eval_fn, make_eval_data=pipeline_eval_data("vqvae"))

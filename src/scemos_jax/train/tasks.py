@@ -23,6 +23,8 @@ LossFn = Callable[[dict, Mapping[str, jax.Array], jax.Array], tuple[jax.Array, t
 InitFn = Callable[[jax.Array, Mapping[str, jax.Array]], dict]
 # (config, local_batch_size, process_index, process_count) -> grain DatasetIterator of numpy batches
 DataFn = Callable[[ml_collections.ConfigDict, int, int, int], Any]
+# (variables, batch, rng) -> (loss, metrics): the loss with the model in evaluation mode
+EvalFn = Callable[[dict, Mapping[str, jax.Array], jax.Array], tuple[jax.Array, dict]]
 
 TASK_MODULES = {
     "vqvae": "scemos_jax.train.task_vqvae",
@@ -38,6 +40,9 @@ class Task:
     make_data: the training stream; its iterator must have get_state/set_state (grain), which the
     checkpoint stores so a resumed run sees exactly the batches an uninterrupted one would.
     batch_spec: {key: (per-example shape, dtype)} of one batch row, for benchmarks and synthetic batches.
+    eval_fn, make_eval_data: the loss in evaluation mode (no dropout, no codebook update) and one
+    ordered pass over the val split (the last batch padded, rows of weight 0), for validation while
+    training (`eval_every`); None where a task has none.
     """
 
     name: str
@@ -45,6 +50,8 @@ class Task:
     loss_fn: LossFn
     make_data: DataFn
     batch_spec: Mapping[str, tuple[tuple[int, ...], Any]]
+    eval_fn: EvalFn | None = None
+    make_eval_data: DataFn | None = None
 
 
 def get_task(config: ml_collections.ConfigDict, data: DataFn | None = None) -> Task:
@@ -83,6 +90,17 @@ def pipeline_data(task_name: str) -> DataFn:
         if not str(config.data.get("root", "")):
             raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
         return pipeline.make_train_iterator(config, task_name, local_batch, process_index, process_count)
+
+    return make
+
+
+def pipeline_eval_data(task_name: str) -> DataFn:
+    """One ordered pass over the val split, from `scemos_jax.data.pipeline.make_eval_iterator`."""
+
+    def make(config, local_batch: int, process_index: int, process_count: int):
+        from scemos_jax.data import pipeline
+
+        return pipeline.make_eval_iterator(config, task_name, local_batch, process_index, process_count, split="val")
 
     return make
 
