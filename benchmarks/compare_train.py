@@ -1,15 +1,17 @@
-"""Our jitted train step against the eager PyTorch reference, interleaved in one process.
+"""Our jitted train step against the PyTorch reference, eager and `torch.compile`d, in one process.
 
     .venv/bin/python benchmarks/compare_train.py --config experiments/vqvae.py --batch-size 32
     .venv/bin/python benchmarks/compare_train.py --config experiments/planner.py --batch-size 32
 
-Both train on the same random batches of the task's shapes. After compilation and a warm-up step
-each, the repeats alternate (ours then theirs, theirs then ours, ...), each timing
---steps-per-repeat steps; the best repeat of each is reported, with the median, the ratio
-ours/theirs, the load average and the FLOP accounting (XLA's cost analysis of our step and a hand
-count of the matmul/conv FLOPs, see docs/performance.md). Parameter counts must match exactly, or
-the script stops. XLA_FLAGS, if any, must be set in the environment (they are read at JAX start)
-and are echoed in the record. One JSON line on stdout.
+All three train on the same random batches of the task's shapes. After compilation and a warm-up
+step each (torch.compile compiles during its warm-up, timed as torch_compile_s), --rounds rounds
+run every variant once, each timing --steps-per-repeat steps, the order rotated from one round to
+the next so that no variant always runs first. Reported: the best and the median repeat of each,
+the ratios ours/eager and ours/compiled, the load average before and after, the thread counts of
+both runtimes and the FLOP accounting (XLA's cost analysis of our step and a hand count of the
+matmul/conv FLOPs, see docs/performance.md). Parameter counts must match exactly, or the script
+stops. XLA_FLAGS, if any, must be set in the environment (they are read at JAX start) and are
+echoed in the record. One JSON line on stdout.
 """
 
 from __future__ import annotations
@@ -109,21 +111,28 @@ def build_ours(config, batch_size: int):
     return run, host_batches, n_params, compile_s, built.flops
 
 
-def build_theirs(config, host_batches):
+REFERENCES = {"vqvae": torch_vqvae, "planner": torch_planner}
+
+
+def build_theirs(config, host_batches, compiled: bool = False):
+    """The PyTorch step on the same batches; `compiled`: the model wrapped in `torch.compile`
+    (its default mode: forward and backward compiled, the optimiser step eager), which compiles
+    on the first step."""
+    if config.task not in REFERENCES:
+        raise SystemExit(f"no torch reference for task {config.task!r}")
+    model = REFERENCES[config.task].from_config(config)
+    n_params = sum(p.numel() for p in model.parameters())
+    if compiled:
+        model = torch.compile(model)
     opt = config.optimizer
     if config.task == "vqvae":
-        model = torch_vqvae.from_config(config)
         loss = dict(config.model.loss.to_dict())
         one = torch_vqvae.make_step(model, float(opt.lr), {k: float(loss[k]) for k in ("lambda_rec", "lambda_vel", "beta")})
-    elif config.task == "planner":
-        model = torch_planner.from_config(config)
+    else:
         lc = config.model.loss
         one = torch_planner.make_step(model, float(opt.lr), float(opt.b1), float(opt.b2), float(opt.weight_decay),
                                       float(opt.clip_norm), float(lc.p_drop_text), float(lc.p_drop_bev))
-    else:
-        raise SystemExit(f"no torch reference for task {config.task!r}")
     batches = [{k: torch.from_numpy(np.asarray(v)) for k, v in b.items()} for b in host_batches]
-    n_params = sum(p.numel() for p in model.parameters())
     box = {"i": 0}
 
     def run(steps: int) -> None:
@@ -148,41 +157,61 @@ def commit() -> str:
         return "unknown"
 
 
+VARIANTS = ("ours", "eager", "compiled")  # our jitted step, eager PyTorch, torch.compile'd PyTorch
+
+
+def threads() -> dict:
+    """Thread counts of both runtimes. XLA's CPU pool takes one thread per CPU this process may
+    run on (its default, with no flag to change it here); torch's are its own defaults unless
+    --torch-threads or OMP_NUM_THREADS set them."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"cpus": cpus, "xla_intra_op": cpus, "torch_intra_op": torch.get_num_threads(),
+            "torch_inter_op": torch.get_num_interop_threads(), "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "")}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default="experiments/vqvae.py")
     ap.add_argument("--batch-size", type=int, default=32)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--rounds", "--repeats", type=int, default=3, dest="rounds",
+                    help="interleaved rounds; each times every variant once (--repeats: its earlier name)")
     ap.add_argument("--steps-per-repeat", type=int, default=2)
-    ap.add_argument("--only", choices=("both", "ours", "theirs"), default="both")
+    ap.add_argument("--only", default=",".join(VARIANTS), help=f"comma-separated subset of {','.join(VARIANTS)}")
     ap.add_argument("--torch-threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
     args = ap.parse_args(argv)
+    active = [v for v in VARIANTS if v in args.only.split(",")]
+    unknown = set(args.only.split(",")) - set(VARIANTS)
+    if unknown or not active:
+        raise SystemExit(f"--only takes a comma-separated subset of {','.join(VARIANTS)}, got {args.only!r}")
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
 
     config = load_config(args.config, [f"--config.batch_size={args.batch_size}"])
     load_before = os.getloadavg()
     ours, host_batches, n_ours, compile_s, xla_flops = build_ours(config, args.batch_size)
-    theirs, n_theirs = build_theirs(config, host_batches)
-    if n_ours != n_theirs:
-        raise SystemExit(f"parameter counts differ: ours {n_ours}, torch {n_theirs}")
-    runners = {"ours": ours, "theirs": theirs}
-    active = ["ours", "theirs"] if args.only == "both" else [args.only]
-    for name in active:
-        runners[name](1)  # warm-up
+    runners = {"ours": ours}
+    for name in ("eager", "compiled"):
+        if name in active:
+            runners[name], n_theirs = build_theirs(config, host_batches, compiled=name == "compiled")
+            if n_ours != n_theirs:
+                raise SystemExit(f"parameter counts differ: ours {n_ours}, torch {n_theirs}")
+    warmup_s = {name: timed(runners[name], 1) for name in active}  # torch.compile compiles here
     times: dict[str, list[float]] = {name: [] for name in active}
-    for r in range(args.repeats):
-        for name in active if r % 2 == 0 else active[::-1]:
+    for r in range(args.rounds):
+        for name in active[r % len(active):] + active[:r % len(active)]:
             times[name].append(timed(runners[name], args.steps_per_repeat))
     hand = (hand_flops_vqvae if config.task == "vqvae" else hand_flops_planner)(config, args.batch_size)
     peak = cpu_peak_flops()
     record = {"config": args.config, "task": config.task, "batch_size": args.batch_size, "commit": commit(),
               "date": time.strftime("%Y-%m-%d"), "xla_flags": os.environ.get("XLA_FLAGS", ""),
-              "torch_threads": torch.get_num_threads(), "params": n_ours, "compile_s": compile_s,
+              "threads": threads(), "torch_version": torch.__version__, "jax_version": jax.__version__,
+              "params": n_ours, "compile_s": compile_s,
               "xla_flops_per_step": xla_flops, "hand_train_flops_per_step": hand["train_flops"],
               "hand_forward_flops_per_step": hand["forward_flops"], "peak_flops_per_s": peak["peak_flops_per_s"],
               "clock_hz": peak["clock_hz"], "cores": peak["cores"], "loadavg_before": load_before,
-              "loadavg_after": os.getloadavg(), "repeats": args.repeats, "steps_per_repeat": args.steps_per_repeat}
+              "loadavg_after": os.getloadavg(), "rounds": args.rounds, "steps_per_repeat": args.steps_per_repeat}
+    if "compiled" in active:
+        record["torch_compile_s"] = warmup_s["compiled"]  # compilation and one step
     flops = xla_flops or hand["train_flops"]
     for name in active:
         best = min(times[name])
@@ -191,9 +220,11 @@ def main(argv=None) -> int:
         record[f"{name}_samples_per_s_median"] = args.batch_size / statistics.median(times[name])
         record[f"{name}_flops_per_s"] = flops / best
         record[f"{name}_peak_ratio"] = flops / best / peak["peak_flops_per_s"]
-    if args.only == "both":
-        record["ratio_best"] = record["ours_samples_per_s"] / record["theirs_samples_per_s"]
-        record["ratio_median"] = record["ours_samples_per_s_median"] / record["theirs_samples_per_s_median"]
+    for name in ("eager", "compiled"):
+        if "ours" in active and name in active:
+            record[f"ratio_{name}_best"] = record["ours_samples_per_s"] / record[f"{name}_samples_per_s"]
+            record[f"ratio_{name}_median"] = (record["ours_samples_per_s_median"]
+                                              / record[f"{name}_samples_per_s_median"])
     print(json.dumps(record))
     return 0
 
