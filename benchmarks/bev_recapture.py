@@ -24,7 +24,7 @@ def main() -> None:
 
     from scemos_jax.data.synthetic.room import make_room
     from scemos_jax.generate import generate
-    from scemos_jax.generate.random_models import random_models
+    from scemos_jax.bench._random_models import random_models
 
     models = dataclasses.replace(random_models("synthetic", text_encoder=gw.HashedTextEncoder()), bev_size=64)
     rooms = [make_room(np.random.default_rng(i), f"room_{i}") for i in range(8)]

@@ -9,13 +9,13 @@ import pathlib
 import jax
 import numpy as np
 
+from scemos_jax.bench._random_batches import random_batch, random_data
+from scemos_jax.bench._random_models import random_variables
 from scemos_jax.configs import config_to_json, load_config, save_config
-from scemos_jax.generate.random_models import random_variables
 from scemos_jax.motion import compute_stats, features_from_joints, save_stats
 from scemos_jax.train.checkpoint import Checkpointer
 from scemos_jax.train.optim import make_optimizer
 from scemos_jax.train.state import create_state
-from scemos_jax.train.synthetic_source import random_batch, synthetic_data
 from scemos_jax.train.tasks import get_task
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -32,18 +32,24 @@ def tiny_configs(data_root: str = ""):
     return {"tokenizer": vq, "planner": pl, "refiner": rf}
 
 
-def write_train_workdir(config, workdir: pathlib.Path, seed: int) -> None:
-    """config.json + one checkpoint of random variables, as `scemos train` lays them out."""
-    task = get_task(config, data=synthetic_data({}, seed))
+def write_train_workdir(config, workdir: pathlib.Path, seed: int, steps=(0,)) -> list:
+    """config.json + a checkpoint of random variables at each of `steps` (the parameters shifted by
+    the step, so each differs), as `scemos train` lays them out. Returns the saved states."""
+    task = get_task(config, data=random_data({}, seed))
     batch = random_batch(task.batch_spec, 2, np.random.default_rng(seed))
     abstract = jax.eval_shape(task.init_variables, jax.random.PRNGKey(seed), batch)
     variables = random_variables(abstract, seed)
     state = create_state(variables, make_optimizer(config.optimizer, int(config.total_steps)), seed)
     workdir.mkdir(parents=True, exist_ok=True)
     save_config(config, workdir)
-    ckpt = Checkpointer(workdir, 2)
-    ckpt.save(state, task.make_data(config, 2, 0, 1), config_to_json(config))
+    ckpt = Checkpointer(workdir, max(2, len(steps)))
+    saved = []
+    for step in steps:
+        params = jax.tree.map(lambda p: p + step, state.params) if step else state.params
+        saved.append(state.replace(step=np.int32(step), params=params))
+        ckpt.save(saved[-1], task.make_data(config, 2, 0, 1), config_to_json(config))
     ckpt.close()
+    return saved
 
 
 def walking_stats():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import logging
 import os
 import subprocess
 import sys
@@ -301,18 +300,6 @@ def test_a_closed_pipe_ends_check_data_quietly(broken_copy):
 
 
 # ------------------------------------------------------------------------------------- noise
-
-
-def test_opening_a_trained_workdir_logs_no_read_only_notices(tmp_path, caplog):
-    from scemos_jax.generate.load import _read_only_manager
-
-    (tmp_path / "checkpoints").mkdir()
-    with caplog.at_level(logging.WARNING):  # what a user sees on the terminal
-        manager = _read_only_manager(tmp_path / "checkpoints")
-        manager.close()
-    assert [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING] == []
-    assert manager._options.read_only  # still opened read-only: it cannot delete or write a checkpoint
-    assert list(tmp_path.iterdir()) == [tmp_path / "checkpoints"]  # and it wrote nothing
 
 
 def test_a_video_written_after_jax_started_warns_of_no_fork(tmp_path):

@@ -1,7 +1,7 @@
 """The planner's weight-bandwidth floor in `scemos bench generate` reads exactly the per-token kernels."""
 
 from scemos_jax.bench.generate import per_token_kernels, planner_weights_floor_s
-from scemos_jax.generate.random_models import random_models
+from scemos_jax.bench._random_models import random_models
 
 
 def test_per_token_kernels_are_the_blocks_and_the_head():

@@ -18,7 +18,7 @@ import generate_workdir as gw  # noqa: E402
 from scemos_jax.encoders.text import pad_bucket  # noqa: E402
 from scemos_jax.errors import ScemosError  # noqa: E402
 from scemos_jax.generate import planner_steps  # noqa: E402
-from scemos_jax.generate.random_models import random_models, random_variables  # noqa: E402
+from scemos_jax.bench._random_models import random_models, random_variables  # noqa: E402
 from scemos_jax.generate.sampling import guided_logits  # noqa: E402
 from scemos_jax.models.vqvae import MotionVQVAE  # noqa: E402
 

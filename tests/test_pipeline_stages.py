@@ -7,7 +7,8 @@ import pytest
 from pipeline_fixtures import write_long_dataset
 from scemos_jax import configs
 from scemos_jax.errors import ScemosError
-from scemos_jax.pipeline import layout, markers, plan_stages, run_pipeline
+from scemos_jax import workdir as layout
+from scemos_jax.pipeline import markers, plan_stages, run_pipeline
 from scemos_jax.pipeline.blocks import model_config
 
 SPEC = "experiments/scemos.py:tiny"

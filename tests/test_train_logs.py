@@ -12,6 +12,7 @@ import jax
 import numpy as np
 import pytest
 
+from scemos_jax.bench._random_batches import random_data
 from scemos_jax.cli import main as cli_main
 from scemos_jax.configs import load_config
 from scemos_jax.errors import ScemosError
@@ -19,7 +20,6 @@ from scemos_jax.train.logging import read_metrics, truncate_metrics
 from scemos_jax.train.loop import train
 from scemos_jax.train.optim import learning_rate_schedule
 from scemos_jax.train.sharding import local_batch_size, make_mesh
-from scemos_jax.train.synthetic_source import synthetic_data
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
 import train_toy  # noqa: E402
@@ -163,8 +163,8 @@ def test_batch_must_split_over_devices():
             local_batch_size(mesh.devices.size + 1, mesh)
 
 
-def test_synthetic_batches_are_deterministic_and_resumable():
-    make = synthetic_data({"a": ((3,), np.float32), "t": ((2,), np.int32, 5)}, seed=4)
+def test_random_batches_are_deterministic_and_resumable():
+    make = random_data({"a": ((3,), np.float32), "t": ((2,), np.int32, 5)}, seed=4)
     it = make(None, 4, 0, 1)
     first = next(it)
     state = it.get_state()
@@ -176,20 +176,12 @@ def test_synthetic_batches_are_deterministic_and_resumable():
     np.testing.assert_array_equal(np.concatenate(halves), first["a"])
 
 
-def test_scemos_train_without_the_data_pipeline_exits_2(tmp_path, capfd, monkeypatch):
-    from scemos_jax.train import tasks
-    monkeypatch.setattr(tasks, "PIPELINE_MODULE", "scemos_jax.data.no_such_pipeline")
+def test_scemos_train_with_a_missing_dataset_exits_2(tmp_path, capfd):
     workdir = tmp_path / "w"
     code = cli_main(["train", "--config", f"{EXP}/refiner.py:tiny", "--workdir", str(workdir),
-                     "--config.data.root=/no/such/data"])
-    assert code == 2 and "scemos_jax.data.no_such_pipeline" in capfd.readouterr().err
-    assert not workdir.exists()  # refused before touching the workdir
-
-
-def test_scemos_train_with_a_missing_dataset_exits_2(tmp_path, capfd):
-    code = cli_main(["train", "--config", f"{EXP}/refiner.py:tiny", "--workdir", str(tmp_path / "w"),
                      "--config.data.root=/no/such/data", "--no-progress"])
     assert code == 2 and "/no/such/data" in capfd.readouterr().err
+    assert not workdir.exists()  # refused before touching the workdir
 
 
 def test_scemos_train_reports_config_errors(tmp_path, capfd):

@@ -71,7 +71,7 @@ def planner_weights_floor_s(planner_params, rows: int, tokens: int, repeats: int
 def run(args) -> list[dict]:
     from scemos_jax.bench.sensing import bench_room
     from scemos_jax.generate import generate
-    from scemos_jax.generate.random_models import random_models
+    from scemos_jax.bench._random_models import random_models
 
     variant = _variant(getattr(args, "config", None))
     repeats = int(getattr(args, "repeats", 3) or 3)

@@ -90,11 +90,11 @@ def compile_synthetic_step(config, batch_size: int) -> CompiledStep:
     from scemos_jax.train.optim import learning_rate_schedule, make_optimizer
     from scemos_jax.train.sharding import local_batch_size, make_mesh, replicate, shard_batch
     from scemos_jax.train.state import host_copy
-    from scemos_jax.train.synthetic_source import synthetic_data
+    from scemos_jax.bench._random_batches import random_data
     from scemos_jax.train.tasks import get_task
 
     task = get_task(config)
-    task = get_task(config, data=synthetic_data(task.batch_spec, seed=int(config.seed)))
+    task = get_task(config, data=random_data(task.batch_spec, seed=int(config.seed)))
     mesh = make_mesh()
     it = task.make_data(config, local_batch_size(batch_size, mesh), jax.process_index(), jax.process_count())
     host_batches = [next(it) for _ in range(2)]

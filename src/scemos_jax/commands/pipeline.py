@@ -21,7 +21,8 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from scemos_jax.configs import load_config
     from scemos_jax.io_utils import check_writable
-    from scemos_jax.pipeline import layout, plan_stages, run_pipeline
+    from scemos_jax import workdir as layout
+    from scemos_jax.pipeline import plan_stages, run_pipeline
 
     config = load_config(args.config, getattr(args, "config_overrides", []))
     if args.plan:

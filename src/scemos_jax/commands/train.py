@@ -24,13 +24,12 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from scemos_jax.data.cache import check_cache
     from scemos_jax.train.loop import train
-    from scemos_jax.train.tasks import get_task, require_pipeline
+    from scemos_jax.train.tasks import get_task
 
     config = load_config(args.config, args.config_overrides)
     if not str(config.get("data", {}).get("root", "")):
         raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
     task = get_task(config)
-    require_pipeline()  # before the workdir is touched
     check_writable(args.workdir, TRAIN_FOLDERS)  # not after the first steps or checkpoint
     check_cache(config)  # the dataset is valid and prepared, also before the workdir is touched
     train(config, args.workdir, task, force=args.force, progress=not args.no_progress)

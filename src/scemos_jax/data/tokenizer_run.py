@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from scemos_jax.data import cache, chunked
 from scemos_jax.data.loaders import SceneSensor
-from scemos_jax.data.tokens import checkpoint_identity, tokens_dir
+from scemos_jax.data.tokens import tokens_dir
 from scemos_jax.data.windows import token_map_frames
 from scemos_jax.errors import ScemosError
 from scemos_jax.folder_safety import folder_lock
@@ -42,23 +42,10 @@ def chunk_plan(num_frames: int, window: int, fpt: int) -> tuple[int, list[tuple[
     return n_tok, plan
 
 
-def restore_variables(workdir: str, step: int) -> dict:
-    """Model variables {"params", "codebook", ...} of checkpoint `step` (a raw restore, no optimiser use)."""
-    import orbax.checkpoint as ocp
-
-    from scemos_jax.train.checkpoint import Checkpointer
-
-    ckpt = Checkpointer(workdir, keep=1000)
-    try:
-        state = ckpt._manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))["state"]
-    finally:
-        ckpt.close()
-    return {"params": state["params"], **dict(state.get("extra") or {})}
-
-
 def tokenize_workdir(workdir: str, overrides=(), batch: int = 16, progress: bool = True) -> tuple[str, bool]:
     """Write W/tokens/<checkpoint id>/; returns (directory, built) — built False when it was up to date."""
     from scemos_jax import configs
+    from scemos_jax.train.checkpoint import checkpoint_identity
 
     workdir = os.path.abspath(workdir)
     config = configs.config_from_workdir(workdir)
@@ -81,9 +68,11 @@ def _write_tokens(config, workdir: str, step: int, digest: str, out: str, batch:
     import jax
 
     from scemos_jax.models.registry import build_model
+    from scemos_jax.train.checkpoint import restore_model
 
     model = build_model("vqvae", config)
-    variables = restore_variables(workdir, step)
+    # Exactly the checkpoint the output folder is named after, its state checked against `digest`.
+    _, variables = restore_model(workdir, expected_task="vqvae", step=step)
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     window, fpt = int(config.data.window), int(config.data.frames_per_token)
     per = window // fpt

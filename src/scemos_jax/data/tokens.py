@@ -19,32 +19,14 @@ from scemos_jax.errors import ScemosError
 TOKENS_DIR = "tokens"
 
 
-def checkpoint_identity(workdir: str) -> tuple[int, str]:
-    """(step, state digest) of the newest checkpoint in WORKDIR/checkpoints."""
-    import orbax.checkpoint as ocp
-
-    from scemos_jax.train.checkpoint import Checkpointer
-
-    if not os.path.isdir(os.path.join(workdir, "checkpoints")):
-        raise ScemosError(f"{workdir} has no checkpoints: train the tokenizer first "
-                          f"(scemos train --config experiments/vqvae.py --workdir {workdir})")
-    ckpt = Checkpointer(workdir, keep=1000)
-    try:
-        step = ckpt.latest_step()
-        if step is None:
-            raise ScemosError(f"{workdir}/checkpoints holds no checkpoint")
-        meta = ckpt._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-    finally:
-        ckpt.close()
-    return int(step), str(meta["digest"])
-
-
 def checkpoint_id(step: int, digest: str) -> str:
     return f"step{int(step)}-{digest[:12]}"
 
 
 def tokens_dir(workdir: str, step: int | None = None, digest: str | None = None) -> str:
     """W/tokens/<checkpoint id> of the given (default: newest) checkpoint."""
+    from scemos_jax.train.checkpoint import checkpoint_identity
+
     if step is None or digest is None:
         step, digest = checkpoint_identity(workdir)
     return os.path.join(os.path.abspath(workdir), TOKENS_DIR, checkpoint_id(step, digest))

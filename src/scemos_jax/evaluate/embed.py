@@ -14,10 +14,10 @@ class MotionEmbedder:
     `window` frames (zero-padded with a mask, as in training) -> the evaluator's motion embedding."""
 
     def __init__(self, evaluator_workdir, stats):
-        from scemos_jax.generate.load import restore_variables
         from scemos_jax.models.registry import build_model
+        from scemos_jax.train.checkpoint import restore_model
 
-        self.config, variables = restore_variables(evaluator_workdir, "evaluator")
+        self.config, variables = restore_model(evaluator_workdir, expected_task="evaluator")
         self.model = build_model("evaluator", self.config)
         self.window = int(self.config.data.window)
         self.mean, self.std = np.asarray(stats.mean, np.float32), np.asarray(stats.std, np.float32)

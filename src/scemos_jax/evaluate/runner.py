@@ -24,7 +24,7 @@ from scemos_jax.evaluate import case_scores, metrics, text_motion
 from scemos_jax.evaluate.cases import contact_spec, goal_spec, on_target_spec
 from scemos_jax.evaluate.manifest import manifest_for
 from scemos_jax.evaluate.report import write_report
-from scemos_jax.pipeline import layout
+from scemos_jax import workdir as layout
 from scemos_jax.scene.mitsuba_variant import select_variant
 
 TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reach", "on_target",

@@ -3,8 +3,8 @@
 and the `generate(...)` API (api.py). See docs/generation.md."""
 
 from scemos_jax.generate.api import GeneratedMotion, generate
-from scemos_jax.generate.load import Models, load_models, restore_variables
+from scemos_jax.generate.load import Models, load_models
 from scemos_jax.generate.sampling import Sampling
 from scemos_jax.generate.start import free_start
 
-__all__ = ["GeneratedMotion", "Models", "Sampling", "free_start", "generate", "load_models", "restore_variables"]
+__all__ = ["GeneratedMotion", "Models", "Sampling", "free_start", "generate", "load_models"]

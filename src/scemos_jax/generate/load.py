@@ -8,28 +8,20 @@ and orbax checkpoints under `checkpoints/<step>`):
     W/refiner/     the trajectory refiner   (config.task == "refiner"; optional, see `require_refiner`)
     W/stats.npz    normalisation statistics of the training split (motion.save_stats)
 
-Only the newest checkpoint that reads back intact (its SHA-256 digest matches) is used; every
-problem is a DataError naming the file.
+Only the newest checkpoint that reads back intact (its SHA-256 digest matches) is used
+(train.checkpoint.restore_model); every problem is a DataError naming the file.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import logging
 import pathlib
-import sys
 from typing import Any
 
-import jax
-import numpy as np
-
-from scemos_jax import configs
 from scemos_jax.errors import DataError, ScemosError
 from scemos_jax.motion.normalize import NormStats, load_stats
-
-TOKENIZER, PLANNER, REFINER, STATS = "tokenizer", "planner", "refiner", "stats.npz"
-EXPECTED_TASK = {TOKENIZER: "vqvae", PLANNER: "planner", REFINER: "refiner"}
+from scemos_jax.workdir import EXPECTED_TASK, PLANNER, REFINER, STATS, TOKENIZER
 
 
 @dataclasses.dataclass
@@ -75,78 +67,6 @@ class Models:
         return int(self.planner.codebook_size)
 
 
-def _sample_batch(spec) -> dict:
-    return {k: np.zeros((1,) + tuple(e[0]), np.dtype(e[1])) for k, e in spec.items()}
-
-
-class _DropMessage(logging.Filter):
-    def __init__(self, prefix: str):
-        super().__init__()
-        self.prefix = prefix
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        return not str(record.msg).startswith(self.prefix)
-
-
-def _read_only_manager(ckpt_dir: pathlib.Path):
-    """An orbax CheckpointManager that never writes. Options that read_only would override are set
-    to agree with it, and orbax's notice that the folder is read only (logged on every open) is
-    dropped: generate and evaluate open several workdirs per run, and the notice is no news."""
-    import orbax.checkpoint as ocp
-
-    options = ocp.CheckpointManagerOptions(read_only=True, create=False, save_interval_steps=0)
-    absl_logger, quiet = logging.getLogger("absl"), _DropMessage("Given directory is read only")
-    absl_logger.addFilter(quiet)
-    try:
-        return ocp.CheckpointManager(ckpt_dir, item_names=("state", "data", "meta"), options=options)
-    finally:
-        absl_logger.removeFilter(quiet)
-
-
-def restore_variables(train_workdir: str | pathlib.Path, expected_task: str | None = None) -> tuple[Any, dict]:
-    """(config, variables {"params", ...}) of the newest intact checkpoint of a train workdir."""
-    import orbax.checkpoint as ocp
-
-    from scemos_jax.train.checkpoint import state_digest
-    from scemos_jax.train.optim import make_optimizer
-    from scemos_jax.train.state import TrainState, create_state
-    from scemos_jax.train.tasks import get_task
-
-    workdir = pathlib.Path(train_workdir).resolve()
-    if not (workdir / configs.CONFIG_FILENAME).is_file():
-        raise DataError(f"{workdir / configs.CONFIG_FILENAME}: missing (not a trained workdir)")
-    config = configs.config_from_workdir(workdir)
-    if expected_task and config.get("task") != expected_task:
-        raise DataError(f"{workdir}: config.task is {config.get('task')!r}, expected {expected_task!r}")
-    ckpt_dir = workdir / "checkpoints"
-    steps = sorted(int(p.name) for p in ckpt_dir.iterdir() if p.name.isdigit()) if ckpt_dir.is_dir() else []
-    if not steps:
-        raise DataError(f"{ckpt_dir}: no checkpoints (train this model first)")
-    task = get_task(config)
-    tx = make_optimizer(config.optimizer, int(config.total_steps))
-    batch = _sample_batch(task.batch_spec)
-    abstract = jax.eval_shape(lambda: create_state(task.init_variables(jax.random.PRNGKey(0), batch), tx, 0))
-    manager = _read_only_manager(ckpt_dir)
-    problems = []
-    try:
-        for step in reversed(steps):
-            try:
-                out = manager.restore(step, args=ocp.args.Composite(
-                    state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
-                state: TrainState = out["state"]
-                if state_digest(state) != out["meta"]["digest"]:
-                    raise ValueError("state digest mismatch (garbled bytes)")
-                if problems:  # never fall back to an older checkpoint silently
-                    print(f"{ckpt_dir}: using step {step}; newer checkpoints unreadable ({'; '.join(problems)})",
-                          file=sys.stderr)
-                return config, {"params": state.params, **state.extra}
-            except Exception as exc:  # any read failure: try the previous checkpoint
-                problems.append(f"step {step}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
-    finally:
-        manager.close()
-    raise DataError(f"{ckpt_dir}: no checkpoint reads back intact ({'; '.join(problems)})")
-
-
 def _text_encoder(config):
     from scemos_jax.encoders.text import load_text_encoder
 
@@ -166,6 +86,7 @@ def _image_encoder(config):
 def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, text_encoder: Any = None) -> Models:
     """The models of pipeline workdir W (layout above). `text_encoder` replaces the config's one."""
     from scemos_jax.models.registry import build_model
+    from scemos_jax.train.checkpoint import restore_model
 
     root = pathlib.Path(workdir).resolve()
     if not root.is_dir():
@@ -176,11 +97,11 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
     if missing:
         raise DataError(f"{root}: not a complete pipeline workdir; missing {', '.join(missing)} "
                         "(run `scemos pipeline` first)")
-    vq_cfg, vq_vars = restore_variables(root / TOKENIZER, EXPECTED_TASK[TOKENIZER])
-    pl_cfg, pl_vars = restore_variables(root / PLANNER, EXPECTED_TASK[PLANNER])
+    vq_cfg, vq_vars = restore_model(root / TOKENIZER, expected_task=EXPECTED_TASK[TOKENIZER])
+    pl_cfg, pl_vars = restore_model(root / PLANNER, expected_task=EXPECTED_TASK[PLANNER])
     refiner = refiner_params = None
     if (root / REFINER).is_dir():
-        rf_cfg, rf_vars = restore_variables(root / REFINER, EXPECTED_TASK[REFINER])
+        rf_cfg, rf_vars = restore_model(root / REFINER, expected_task=EXPECTED_TASK[REFINER])
         refiner, refiner_params = build_model("refiner", rf_cfg), rf_vars["params"]
     vqvae = build_model("vqvae", vq_cfg)
     planner = build_model("planner", pl_cfg)

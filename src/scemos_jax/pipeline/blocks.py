@@ -12,7 +12,7 @@ import pathlib
 import ml_collections
 
 from scemos_jax.errors import ScemosError
-from scemos_jax.pipeline import layout
+from scemos_jax import workdir as layout
 
 SHARED_DATA_KEYS = ("root", "cache_dir", "fps", "num_workers")
 MODEL_BLOCKS = {"tokenizer": "vqvae", "planner": "planner", "refiner": "refiner", "evaluator": "evaluator"}

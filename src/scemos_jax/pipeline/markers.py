@@ -13,7 +13,7 @@ from typing import Any
 
 from scemos_jax.configs import atomic_write_text
 from scemos_jax.errors import DataError
-from scemos_jax.pipeline.layout import marker_path
+from scemos_jax.workdir import marker_path
 
 
 def stage_hash(*parts: Any) -> str:

@@ -25,9 +25,10 @@ from typing import Callable
 import ml_collections
 
 from scemos_jax import configs, folder_safety
+from scemos_jax import workdir as layout
 from scemos_jax.data.validate import require_valid_dataset
 from scemos_jax.errors import ScemosError
-from scemos_jax.pipeline import blocks, layout, markers
+from scemos_jax.pipeline import blocks, markers
 
 
 @dataclasses.dataclass
@@ -55,9 +56,8 @@ class Context:
 def _train(cfg: ml_collections.ConfigDict, folder: pathlib.Path):
     def run(ctx: Context) -> dict:
         from scemos_jax.train.loop import train
-        from scemos_jax.train.tasks import get_task, require_pipeline
+        from scemos_jax.train.tasks import get_task
 
-        require_pipeline()
         train(cfg, folder, get_task(cfg), force=ctx.force, progress=ctx.progress)
         return {"workdir": str(folder)}
     return run

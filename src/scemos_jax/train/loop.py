@@ -205,7 +205,7 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
     if is_main:  # only now that the data and the model built: a failed start leaves no config behind
         configs.save_config(config, workdir)
     checkpointer = Checkpointer(workdir, keep, asynchronous=bool(config.get("checkpoint_async", False)))
-    restored = checkpointer.restore_latest(abstract_like(state), data_iter)
+    restored = checkpointer.resume(abstract_like(state), data_iter)
     if restored is not None:
         state = restored
     start = int(host_copy(state.step))

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import importlib.util
 from typing import Any, Callable, Mapping
 
 import jax
@@ -59,34 +58,16 @@ def get_task(config: ml_collections.ConfigDict, data: DataFn | None = None) -> T
     name = config.get("task")
     if name not in TASK_MODULES:
         raise ScemosError(f"config.task must be one of {', '.join(TASK_MODULES)}, got {name!r}")
-    try:
-        module = importlib.import_module(TASK_MODULES[name])
-    except ModuleNotFoundError as exc:
-        raise ScemosError(f"the {name} task needs {exc.name}, which is not installed or not written yet") from exc
-    task = module.make_task(config)
+    task = importlib.import_module(TASK_MODULES[name]).make_task(config)
     return dataclasses.replace(task, make_data=data) if data is not None else task
 
 
-PIPELINE_MODULE = "scemos_jax.data.pipeline"
-
-
-def require_pipeline() -> None:
-    """Raise ScemosError when the dataset pipeline module is not part of this build."""
-    if importlib.util.find_spec(PIPELINE_MODULE) is None:
-        raise ScemosError(f"the training data pipeline ({PIPELINE_MODULE}) is not available in this build; "
-                          "`scemos train` cannot read a dataset yet")
-
-
 def pipeline_data(task_name: str) -> DataFn:
-    """The real training stream, from `scemos_jax.data.pipeline.make_train_iterator`.
-
-    Imported only when the loop asks for data, so a missing pipeline is a clear error, never a
-    silent fallback to random batches.
-    """
+    """The real training stream, from `scemos_jax.data.pipeline.make_train_iterator`."""
 
     def make(config, local_batch: int, process_index: int, process_count: int):
-        require_pipeline()
-        pipeline = importlib.import_module(PIPELINE_MODULE)
+        from scemos_jax.data import pipeline
+
         if not str(config.data.get("root", "")):
             raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
         return pipeline.make_train_iterator(config, task_name, local_batch, process_index, process_count)

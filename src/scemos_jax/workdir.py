@@ -1,4 +1,5 @@
-"""The pipeline workdir's layout (docs/pipeline_stages.md). Every path the stages write is named here.
+"""The pipeline workdir's layout (docs/pipeline_stages.md): every path the stages write and
+generation and evaluation read is named here, and only here.
 
     W/config.json            the resolved pipeline config
     W/stats.npz              normalisation statistics of the training split (generation reads it)
@@ -16,6 +17,8 @@ import pathlib
 
 STATS = "stats.npz"
 TOKENIZER, PLANNER, REFINER, EVALUATOR = "tokenizer", "planner", "refiner", "evaluator"
+# The `config.task` each model folder was trained with (the tokenizer's is `vqvae`).
+EXPECTED_TASK = {TOKENIZER: "vqvae", PLANNER: "planner", REFINER: "refiner", EVALUATOR: "evaluator"}
 BASELINES = "baselines"
 A1 = "a1"
 MANIFEST = "manifest.json"

@@ -1,5 +1,5 @@
-"""Random-weight `Models` built from the experiment configs: for benchmarks (timing needs only the
-shapes and the arithmetic, not trained weights). Variables come from `jax.eval_shape` of the real
+"""Random-weight `Models` built from the experiment configs: for `scemos bench generate` and the
+tests (timing needs only the shapes and the arithmetic, not trained weights). Variables come from `jax.eval_shape` of the real
 initialisers filled with seeded noise, so no initialiser has to be compiled."""
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def random_variables(abstract, seed: int):
 
 
 def _variables(config, seed: int):
-    from scemos_jax.train.synthetic_source import random_batch
+    from scemos_jax.bench._random_batches import random_batch
     from scemos_jax.train.tasks import get_task
 
     task = get_task(config)

@@ -1,7 +1,7 @@
-"""Random batches of the right shapes, as a checkpointable grain stream: for tests and benchmarks only.
-
-Never used by `scemos train` on its own: real runs read the dataset through `scemos_jax.data.pipeline`.
-Batch i is a pure function of (seed, i), so resumed runs and any process count see the same data.
+"""Random batches of a task's `batch_spec` as a checkpointable grain stream: for `scemos bench
+train` and the tests (timing and wiring need only the shapes). Real runs read the dataset through
+`scemos_jax.data.pipeline`. Batch i is a pure function of (seed, i), so resumed runs and any
+process count see the same data.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def random_batch(spec: BatchSpec, batch: int, rng: np.random.Generator) -> dict[
     return out
 
 
-def synthetic_data(spec: BatchSpec, seed: int = 0, length: int = 1 << 30):
+def random_data(spec: BatchSpec, seed: int = 0, length: int = 1 << 30):
     """A task `make_data` function: (config, local_batch, process_index, process_count) -> iterator."""
 
     def make(config: Any, local_batch: int, process_index: int, process_count: int):
