@@ -20,7 +20,7 @@ from scemos_jax.errors import ScemosError  # noqa: E402
 from scemos_jax.generate import planner_steps  # noqa: E402
 from scemos_jax.bench._random_models import random_models, random_variables  # noqa: E402
 from scemos_jax.generate.sampling import guided_logits  # noqa: E402
-from scemos_jax.models.vqvae import MotionVQVAE  # noqa: E402
+from scemos_jax.models.vqvae import MotionVQVAE, decode_stream  # noqa: E402
 
 N_TOKENS = 12  # more than the decoder's receptive field needs to show carried state matters
 GRID = 16
@@ -45,7 +45,7 @@ def test_streaming_decoder_equals_window_decoding(repr_, fusion, norm):
     codes = jnp.asarray(rng.integers(0, 64, (2, N_TOKENS)), jnp.int32)
     maps = None if repr_ == "none" else jnp.asarray(rng.uniform(0, 0.6, (2, N_TOKENS, GRID, GRID)), jnp.float32)
     window = np.asarray(model.apply(variables, codes, maps, method=MotionVQVAE.decode))
-    step = jax.jit(lambda c, s, st: model.apply(variables, c, s, st, method=MotionVQVAE.decode_token_streaming))
+    step = jax.jit(lambda c, s, st: decode_stream(model, variables, c, s, st))
     state, frames = None, []
     for t in range(0, N_TOKENS, 2):  # two tokens per call here, then one per call below
         out, state = step(codes[:, t:t + 2], None if maps is None else maps[:, t:t + 2], state)
@@ -66,7 +66,7 @@ def test_streaming_needs_a_causal_decoder():
     x = jnp.zeros((1, 8, model.input_dim))
     variables = random_variables(jax.eval_shape(lambda: model.init(jax.random.PRNGKey(0), x)), seed=0)
     with pytest.raises(ScemosError, match="causal"):
-        model.apply(variables, jnp.zeros((1, 1), jnp.int32), None, None, method=MotionVQVAE.decode_token_streaming)
+        decode_stream(model, variables, jnp.zeros((1, 1), jnp.int32), None)
 
 
 @pytest.fixture(scope="module")

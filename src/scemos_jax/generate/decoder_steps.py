@@ -1,7 +1,7 @@
 """The decoder's side of the loop as pure, jit-able functions over a small state pytree.
 
 State `dec` per motion: the W-token window of codes and maps, the next write position `pos`, and the
-streaming decoder's state (`MotionVQVAE.decode_token_streaming`: each causal conv's last inputs).
+streaming decoder's cache (`models.vqvae.decode_stream`: each causal conv's last inputs).
 While every motion's window still has room (pos < W for all rows), token t is decoded by streaming:
 one token's work, equal to decoding the window. Once any window is full it slides by one per token
 (each token keeps W − 1 tokens of history, as in training), which streaming cannot express, so from
@@ -16,16 +16,15 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from scemos_jax.models.vqvae import MotionVQVAE
+from scemos_jax.models.vqvae import MotionVQVAE, decode_stream
 
 
 def initial_state(vq: MotionVQVAE, vq_vars: Any, batch: int, window: int, grid: int, uses_maps: bool) -> dict:
-    """Empty windows and a fresh (zero) streaming state for `batch` motions."""
+    """Empty windows and a fresh (zero) streaming cache for `batch` motions."""
     codes = jnp.zeros((batch, window), jnp.int32)
     maps = jnp.zeros((batch, window, grid, grid), jnp.float32)
     scene = maps[:, :1] if uses_maps else None
-    _, stream = jax.eval_shape(lambda: vq.apply(vq_vars, codes[:, :1], scene, None,
-                                                method=MotionVQVAE.decode_token_streaming))
+    _, stream = jax.eval_shape(lambda: decode_stream(vq, vq_vars, codes[:, :1], scene))
     zeros = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), stream)
     return {"codes": codes, "maps": maps, "pos": jnp.zeros((batch,), jnp.int32), "stream": zeros}
 
@@ -55,7 +54,7 @@ def decode_next(vq: MotionVQVAE, vq_vars: Any, dec: dict, code: jax.Array, new_m
 
     def by_stream(stream):
         scene = new_map[:, None] if uses_maps else None
-        frames, new = vq.apply(vq_vars, code[:, None], scene, stream, method=MotionVQVAE.decode_token_streaming)
+        frames, new = decode_stream(vq, vq_vars, code[:, None], scene, stream)
         return frames, _rows_where(emit, new, stream)
 
     if no_stream:

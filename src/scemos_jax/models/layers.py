@@ -2,6 +2,12 @@
 
 All tensors are channels-last: (B, T, C). A causal layer's output at frame t depends only on
 inputs at frames <= t (left padding), which the tokenizer's decoder relies on (docs/models.md).
+
+Stream mode (`stream=True` on a causal stack): the layer is fed only the NEWEST frames and each causal
+conv keeps its last dilation·(k−1) inputs in the flax collection "cache" (apply with
+mutable=["cache"]). A fresh cache is zeros, exactly the causal left padding, so streaming a window
+frame by frame from a fresh cache equals running the layer over the whole window, with the same
+parameters (stream mode creates none).
 """
 
 from __future__ import annotations
@@ -76,6 +82,8 @@ class Conv1D(nn.Module):
     Causal: all padding on the left (dilation·(k−1) frames), so frame t sees frames <= t.
     Non-causal: "same"-style padding split around the centre. With stride s, T' = ceil(T / s) for
     the causal layout and the usual (T + pad − dilation·(k−1) − 1) // s + 1 otherwise.
+    stream (causal, stride 1 only): x holds the newest frames; the left padding is the cached
+    last inputs instead of zeros (module docstring).
     """
 
     features: int
@@ -86,7 +94,7 @@ class Conv1D(nn.Module):
     padding: tuple[int, int] | None = None  # explicit (left, right) padding overrides the default
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
+    def __call__(self, x: jax.Array, stream: bool = False) -> jax.Array:
         span = self.dilation * (self.kernel_size - 1)
         if self.padding is not None:
             pad = tuple(self.padding)
@@ -94,6 +102,14 @@ class Conv1D(nn.Module):
             pad = (span, 0)
         else:
             pad = (span // 2, span - span // 2)
+        if stream:
+            if not self.causal or self.stride != 1 or self.padding is not None:
+                raise ScemosError("stream mode needs a causal, stride-1 convolution")
+            if span:
+                held = self.variable("cache", "inputs", jnp.zeros, (x.shape[0], span, x.shape[-1]), x.dtype)
+                x = jnp.concatenate([held.value, x], axis=1)
+                held.value = x[:, -span:]
+            pad = (0, 0)
         return nn.Conv(
             self.features,
             (self.kernel_size,),
@@ -115,12 +131,12 @@ class ResBlock1D(nn.Module):
     num_groups: int = 32
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
+    def __call__(self, x: jax.Array, stream: bool = False) -> jax.Array:
         f = activation(self.act)
-        h = f(Norm(self.norm, self.num_groups)(x))
-        h = Conv1D(self.features, self.kernel_size, dilation=self.dilation, causal=self.causal)(h)
+        h = f(Norm(self.norm, self.num_groups)(x))  # per frame: streams as it is
+        h = Conv1D(self.features, self.kernel_size, dilation=self.dilation, causal=self.causal)(h, stream)
         h = f(Norm(self.norm, self.num_groups)(h))
-        h = Conv1D(self.features, 1)(h)
+        h = Conv1D(self.features, 1, causal=self.causal)(h, stream)
         return x + h
 
 
@@ -146,11 +162,11 @@ class DilatedResStack(nn.Module):
     num_groups: int = 32
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
+    def __call__(self, x: jax.Array, stream: bool = False) -> jax.Array:
         dilations = stack_dilations(self.depth, self.dilation_growth, self.reverse)
         for d in dilations:
             x = ResBlock1D(self.features, d, causal=self.causal, norm=self.norm, act=self.act,
-                           num_groups=self.num_groups)(x)
+                           num_groups=self.num_groups)(x, stream)
         return x
 
 
@@ -174,90 +190,14 @@ class Downsample2x(nn.Module):
 class Upsample2x(nn.Module):
     """Double the frame rate: nearest-neighbour repeat then a kernel-3 conv. (B, T, C) -> (B, 2T, features).
 
-    With `causal`, output frames 2s and 2s+1 depend only on inputs <= s.
+    With `causal`, output frames 2s and 2s+1 depend only on inputs <= s, so it streams: n new
+    frames -> 2n new frames.
     """
 
     features: int
     causal: bool = False
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
+    def __call__(self, x: jax.Array, stream: bool = False) -> jax.Array:
         x = jnp.repeat(x, 2, axis=1)
-        return Conv1D(self.features, 3, causal=self.causal)(x)
-
-
-# ---------------------------------------------------------------- streaming (one step at a time)
-# Twins of the causal layers above with the SAME parameter names, fed only the newest frames. Each
-# causal convolution keeps its last dilation·(k−1) inputs in the collection "stream"; a fresh
-# collection is zeros, which is exactly the causal left padding, so streaming a window frame by
-# frame from a fresh state equals running the causal layer over the whole window.
-
-
-class StreamConv1D(nn.Module):
-    """Streaming causal `Conv1D`: new frames (B, n, Cin) -> (B, n, features), state in "stream"."""
-
-    features: int
-    kernel_size: int = 3
-    dilation: int = 1
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        span = self.dilation * (self.kernel_size - 1)
-        conv = nn.Conv(self.features, (self.kernel_size,), kernel_dilation=(self.dilation,), padding="VALID",
-                       name="Conv_0")
-        if span == 0:
-            return conv(x)
-        held = self.variable("stream", "inputs", jnp.zeros, (x.shape[0], span, x.shape[-1]), x.dtype)
-        full = jnp.concatenate([held.value, x], axis=1)
-        held.value = full[:, -span:]
-        return conv(full)
-
-
-class StreamResBlock1D(nn.Module):
-    """Streaming twin of a causal `ResBlock1D` (its norms are per frame, so they stream as they are)."""
-
-    features: int
-    dilation: int = 1
-    kernel_size: int = 3
-    norm: str = "layer"
-    act: str = "silu"
-    num_groups: int = 32
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        f = activation(self.act)
-        h = f(Norm(self.norm, self.num_groups, name="Norm_0")(x))
-        h = StreamConv1D(self.features, self.kernel_size, self.dilation, name="Conv1D_0")(h)
-        h = f(Norm(self.norm, self.num_groups, name="Norm_1")(h))
-        h = StreamConv1D(self.features, 1, name="Conv1D_1")(h)
-        return x + h
-
-
-class StreamDilatedResStack(nn.Module):
-    """Streaming twin of a causal `DilatedResStack`."""
-
-    features: int
-    depth: int = 3
-    dilation_growth: int = 3
-    norm: str = "layer"
-    act: str = "silu"
-    reverse: bool = False
-    num_groups: int = 32
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        dilations = stack_dilations(self.depth, self.dilation_growth, self.reverse)
-        for i, d in enumerate(dilations):
-            x = StreamResBlock1D(self.features, d, norm=self.norm, act=self.act, num_groups=self.num_groups,
-                                 name=f"ResBlock1D_{i}")(x)
-        return x
-
-
-class StreamUpsample2x(nn.Module):
-    """Streaming twin of a causal `Upsample2x`: n new frames -> 2n new frames."""
-
-    features: int
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        return StreamConv1D(self.features, 3, name="Conv1D_0")(jnp.repeat(x, 2, axis=1))
+        return Conv1D(self.features, 3, causal=self.causal)(x, stream)

@@ -5,7 +5,8 @@ quantiser                -> codes (B, T/4) int32, z_q (B, T/4, code_dim)
 decoder  (z_q, scene per token) -> (B, T, 263)      token t -> frames 4t .. 4t+3
 
 The decoder is causal in time by default: the frames of token t depend only on the codes and scene
-inputs of tokens <= t, so decoding token by token equals decoding the window (`decode_token`).
+inputs of tokens <= t, so decoding token by token equals decoding the window (`decode_token`, or
+`decode_stream`: the same decoder in stream mode, carrying its causal convs' last inputs).
 Scene input per token: (B, n, g, g) height maps or (B, n, g, g, g) occupancies, already aligned by
 the batch (map t = the map at the last frame of token t−1; token 0: the first frame).
 """
@@ -21,7 +22,6 @@ import jax.numpy as jnp
 from scemos_jax.errors import ScemosError
 from scemos_jax.models.fusion import SceneFusion, scene_form
 from scemos_jax.models.layers import Conv1D, DilatedResStack, Downsample2x, Upsample2x, activation
-from scemos_jax.models.layers import StreamConv1D, StreamDilatedResStack, StreamUpsample2x
 from scemos_jax.models.quantizer import VectorQuantizer
 from scemos_jax.models.scene_encoders import GRID_SIZES, SceneEncoder, check_scene_input
 from scemos_jax.motion.layout import FEATURE_DIM
@@ -54,7 +54,9 @@ class MotionDecoder(nn.Module):
     """(B, n, code_dim) + per-token scene code -> (B, n · 2**down_t, output_dim).
 
     conv_in, scene fusion at the token rate, [dilated stack (large to small dilations), ×2 upsample]
-    × down_t, conv, conv_out. Causal convs when `causal`.
+    × down_t, conv, conv_out. Causal convs when `causal`. stream (causal only): z and scene_code
+    are the NEWEST token(s) of a window and the convs carry their last inputs in "cache"
+    (models/layers.py); the fusion acts per token, so it needs no state.
     """
 
     width: int = 512
@@ -69,45 +71,16 @@ class MotionDecoder(nn.Module):
     fusion_heads: int = 4
 
     @nn.compact
-    def __call__(self, z: jax.Array, scene_code: jax.Array | None) -> jax.Array:
+    def __call__(self, z: jax.Array, scene_code: jax.Array | None, stream: bool = False) -> jax.Array:
         f = activation(self.act)
-        h = f(Conv1D(self.width, 3, causal=self.causal)(z))
+        h = f(Conv1D(self.width, 3, causal=self.causal)(z, stream))
         h = SceneFusion(self.fusion, self.fusion_heads)(h, scene_code)
         for _ in range(self.down_t):
             h = DilatedResStack(self.width, self.depth, self.dilation_growth, causal=self.causal,
-                                norm=self.norm, act=self.act, reverse=True)(h)
-            h = Upsample2x(self.width, causal=self.causal)(h)
-        h = f(Conv1D(self.width, 3, causal=self.causal)(h))
-        return Conv1D(self.output_dim, 3, causal=self.causal)(h)
-
-
-class MotionDecoderStream(nn.Module):
-    """Streaming twin of a causal `MotionDecoder` with the same parameters: the newest token(s)
-    (B, n, code_dim) + their scene code -> their frames (B, n · 2**down_t, output_dim). Each causal
-    conv keeps its last inputs in collection "stream" (fresh = zeros = the causal left padding), so
-    feeding a window token by token from a fresh state equals decoding the whole window."""
-
-    width: int = 512
-    output_dim: int = FEATURE_DIM
-    down_t: int = 2
-    depth: int = 3
-    dilation_growth: int = 3
-    norm: str = "layer"
-    act: str = "silu"
-    fusion: str = "concat"
-    fusion_heads: int = 4
-
-    @nn.compact
-    def __call__(self, z: jax.Array, scene_code: jax.Array | None) -> jax.Array:
-        f = activation(self.act)
-        h = f(StreamConv1D(self.width, 3, name="Conv1D_0")(z))
-        h = SceneFusion(self.fusion, self.fusion_heads, name="SceneFusion_0")(h, scene_code)
-        for i in range(self.down_t):
-            h = StreamDilatedResStack(self.width, self.depth, self.dilation_growth, norm=self.norm, act=self.act,
-                                      reverse=True, name=f"DilatedResStack_{i}")(h)
-            h = StreamUpsample2x(self.width, name=f"Upsample2x_{i}")(h)
-        h = f(StreamConv1D(self.width, 3, name="Conv1D_1")(h))
-        return StreamConv1D(self.output_dim, 3, name="Conv1D_2")(h)
+                                norm=self.norm, act=self.act, reverse=True)(h, stream)
+            h = Upsample2x(self.width, causal=self.causal)(h, stream)
+        h = f(Conv1D(self.width, 3, causal=self.causal)(h, stream))
+        return Conv1D(self.output_dim, 3, causal=self.causal)(h, stream)
 
 
 class MotionVQVAE(nn.Module):
@@ -171,12 +144,21 @@ class MotionVQVAE(nn.Module):
         z_q, codes, _ = self.quantizer(self.encoder(x), self._token_mask(mask), train=train)
         return codes, z_q
 
-    def decode(self, codes_or_zq: jax.Array, scene: jax.Array | None = None) -> jax.Array:
-        """Codes (B, n) int or latents (B, n, code_dim), scene per token -> motion (B, 4n, 263)."""
+    def decode(self, codes_or_zq: jax.Array, scene: jax.Array | None = None, stream: bool = False) -> jax.Array:
+        """Codes (B, n) int or latents (B, n, code_dim), scene per token -> motion (B, 4n, 263).
+
+        stream: the n tokens are the NEXT ones of a window whose earlier tokens the "cache"
+        collection holds (apply with mutable=["cache"]; no cache = the window's start); equals the
+        matching frames of decoding the whole window. Use `decode_stream`.
+        """
+        if stream and not self.causal:
+            raise ScemosError("streaming decoding needs a causal decoder (causal=True)")
+        if stream and not self.is_mutable_collection("cache"):
+            raise ScemosError('streaming decoding updates the "cache" collection: apply with mutable=["cache"]')
         z = (self.quantizer.lookup(codes_or_zq) if jnp.issubdtype(codes_or_zq.dtype, jnp.integer)
              else codes_or_zq)
         check_scene_input(scene, self.scene_repr, self.scene_grid, z.shape[1])
-        return self.decoder(z, self.scene_encoder(scene))
+        return self.decoder(z, self.scene_encoder(scene), stream)
 
     def decode_token(self, codes_or_zq: jax.Array, scene: jax.Array | None, t: jax.Array | int) -> jax.Array:
         """The 4 frames of token t (B, 4, 263), decoding a fixed-size window of codes.
@@ -199,21 +181,14 @@ class MotionVQVAE(nn.Module):
         recon = self.decoder(z_q, self.scene_encoder(scene))
         return recon, {**aux, "codes": codes}
 
-    def decode_token_streaming(self, codes_or_zq: jax.Array, scene: jax.Array | None,
-                               stream: Any = None) -> tuple[jax.Array, Any]:
-        """Decode the NEXT token(s) of a window: codes (B, n) or latents (B, n, code_dim) with their
-        scene (B, n, ...) -> (frames (B, 4n, 263), new stream state). stream: the state returned by
-        the previous call, or None at the window's start. Equals the matching frames of `decode` on
-        the whole window (causal decoder only); one token costs 1/W of a W-token window decode."""
-        if not self.causal:
-            raise ScemosError("decode_token_streaming needs a causal decoder (causal=True)")
-        z = (self.quantizer.lookup(codes_or_zq) if jnp.issubdtype(codes_or_zq.dtype, jnp.integer)
-             else codes_or_zq)
-        check_scene_input(scene, self.scene_repr, self.scene_grid, z.shape[1])
-        twin = MotionDecoderStream(self.width, self.input_dim, self.down_t, self.depth, self.dilation_growth,
-                                   self.norm, self.act, self.scene_fusion, self.fusion_heads, parent=None)
-        variables = {"params": self.variables["params"]["decoder"]}
-        if stream is not None:
-            variables["stream"] = stream
-        out, state = twin.apply(variables, z, self.scene_encoder(scene), mutable=["stream"])
-        return out, state["stream"]
+
+def decode_stream(model: MotionVQVAE, variables: Any, codes_or_zq: jax.Array, scene: jax.Array | None,
+                  cache: Any = None) -> tuple[jax.Array, Any]:
+    """Decode the NEXT token(s) of a window: codes (B, n) or latents (B, n, code_dim) with their scene
+    (B, n, ...) -> (frames (B, 4n, 263), the new cache). cache: the one the previous call returned, or
+    None at the window's start. One token costs 1/W of a W-token window decode (causal decoder only).
+    """
+    if cache is not None:
+        variables = {**variables, "cache": cache}
+    frames, state = model.apply(variables, codes_or_zq, scene, True, method=MotionVQVAE.decode, mutable=["cache"])
+    return frames, state["cache"]
