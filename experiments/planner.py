@@ -37,7 +37,9 @@ def get_config(arg=None):
     m.num_bev_tokens = 49  # 7x7
     m.bev_cnn_widths = (32, 64, 128, 256, 256)
     m.bev_cnn_dim = 256
-    m.oracle_goal = False  # True: the target's body-frame (x, z) is an extra condition (a reference row)
+    m.goal_input = False  # True: a body-frame goal (left, forward) is an extra condition (docs/models.md)
+    m.goal_grid = 16  # the goal head's cells per side of the overhead view (50 cm at 8 m)
+    m.goal_widths = (32, 64, 64, 64)
     m.loss = type(c)()
     m.loss.p_drop_text = 0.1  # classifier-free guidance: each condition dropped in training
     m.loss.p_drop_bev = 0.1
@@ -91,8 +93,11 @@ def get_config(arg=None):
         common.use_overhead_view(c.data, c.encoders)  # the paper keeps the corner view
         # supervision that needs the scene (docs/decisions.md); the paper configs keep its recipe
         m.loss.p_drop_both = 0.1
-        # tiny keeps no goal head: its random-weight models (generation tests) keep their parameters
-        m.loss.goal_weight = 0.1 if variant == "synthetic" else 0.0
+        # tiny keeps no goal head: its random-weight models (generation tests) keep their parameters.
+        # synthetic: the goal head reads where the span ends off the overhead view, and the plan is
+        # conditioned on that goal (the true one in training, the head's estimate in generation)
+        m.loss.goal_weight = 1.0 if variant == "synthetic" else 0.0
+        m.goal_input = variant == "synthetic"
         c.rows.p_inner_start = 0.5
         c.rows.p_bos = 0.15
         c.rows.nav_weight = 3.0

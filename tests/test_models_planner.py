@@ -239,9 +239,9 @@ def test_joint_drops_train_the_branch_guidance_subtracts():
     assert 0.08 < both < 0.13  # 0.1 + 0.9·0.01, against 0.01 for independent drops alone
 
 
-def test_oracle_goal_is_a_prefix_token_and_cached_decoding_still_matches(inputs):
+def test_goal_input_is_a_prefix_token_and_cached_decoding_still_matches(inputs):
     tokens, text, text_mask, bev = inputs
-    model = MotionPlanner(**TINY, oracle_goal=True)
+    model = MotionPlanner(**TINY, goal_input=True)
     goal = jnp.array([[0.5, 3.0], [-1.5, 1.0]])
     variables = numpy_variables(model, tokens, text, text_mask, bev, goal_xz=goal)
     apply = jax.jit(model.apply)
@@ -256,5 +256,5 @@ def test_oracle_goal_is_a_prefix_token_and_cached_decoding_still_matches(inputs)
     a = np.asarray(apply(variables, tokens, text, text_mask, bev, both, both, goal_xz=goal))
     b = np.asarray(apply(variables, tokens, text, text_mask, bev, both, both, goal_xz=goal + 2.0))
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
-    with pytest.raises(ScemosError, match="oracle_goal"):
+    with pytest.raises(ScemosError, match="goal_input"):
         model.apply(variables, tokens, text, text_mask, bev)

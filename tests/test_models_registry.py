@@ -60,3 +60,18 @@ def test_build_model_from_a_whole_config_follows_its_scene_and_encoder_blocks():
     import scemos_jax.models as models
 
     assert isinstance(models.build_model("refiner", load_config("refiner:tiny")), models.TrajectoryRefiner)
+
+
+def test_the_goal_head_follows_the_config_and_needs_the_overhead_view():
+    from scemos_jax.configs import load_config
+
+    with pytest.raises(ScemosError, match=r"oracle_goal was renamed model\.goal_input"):
+        registry.build_planner({"width": 32, "num_heads": 2, "oracle_goal": True})
+    cfg = load_config("planner:synthetic")
+    planner = registry.build_model("planner", cfg)
+    assert planner.predict_goal and planner.goal_input and planner.bev_extent == cfg.data.bev_extent
+    cfg.data.bev_extent = 6.0
+    assert registry.build_model("planner", cfg).bev_extent == 6.0  # the head's metres follow the view
+    cfg.encoders.bev_view = "corner"  # a corner render is no map of the body frame
+    with pytest.raises(ScemosError, match="overhead"):
+        registry.build_model("planner", cfg)

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import optax
 
 from scemos_jax.errors import ScemosError
+from scemos_jax.models.goal_locator import decode_goal, goal_cell
 from scemos_jax.motion import layout
 from scemos_jax.motion.layout import GROUPS
 from scemos_jax.motion.origin import MotionOrigin
@@ -173,13 +174,31 @@ def goal_errors(pred: jax.Array, goal: jax.Array, weight: jax.Array, reference: 
     return {"goal_err_m": err_m, "goal_chance_m": chance_m, "goal_err_s": err_s, "goal_chance_s": chance_s}
 
 
+def goal_head_loss(maps: Mapping[str, jax.Array], goal: jax.Array, weight: jax.Array,
+                   extent: float) -> tuple[jax.Array, dict]:
+    """The goal head's loss over rows of `weight` (B,): cross-entropy of the cell holding the true
+    span end `goal` (B, 3) (left m, forward m, seconds) + smooth-L1 of that cell's offset (cell units)
+    + smooth-L1 of the remaining seconds. -> (loss, {"goal_cell_acc", "goal_cell_ce"})."""
+    n = maps["logits"].shape[1]
+    grid = int(round(n ** 0.5))
+    cell, offset = goal_cell(goal[:, :2], grid, extent)
+    denom = jnp.maximum(weight.sum(), 1.0)
+    ce = optax.softmax_cross_entropy_with_integer_labels(maps["logits"], cell)
+    pred_offset = jnp.take_along_axis(maps["offset"], cell[:, None, None], axis=1)[:, 0]
+    per_row = ce + smooth_l1(pred_offset - offset).sum(-1) + smooth_l1(maps["seconds"] - goal[:, 2])
+    acc = (jnp.argmax(maps["logits"], -1) == cell).astype(jnp.float32)
+    return (per_row * weight).sum() / denom, {"goal_cell_acc": (acc * weight).sum() / denom,
+                                              "goal_cell_ce": (ce * weight).sum() / denom}
+
+
 def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
                  p_drop_text: float = 0.1, p_drop_bev: float = 0.1, p_drop_both: float = 0.0,
                  goal_weight: float = 0.0) -> tuple[jax.Array, dict]:
-    """Cross-entropy over loss_mask, with accuracy, + goal_weight · smooth-L1 of the goal head against
-    batch["goal"] (B, 3) on rows that keep both conditions. Condition drops: batch["drop_text"/"drop_bev"]
-    if present, else drawn (draw_condition_drops) when training, else none. -> (loss, metrics); with a
-    "goal" key the metrics carry goal_errors against the batch's mean goal (a stand-in for chance)."""
+    """Cross-entropy over loss_mask, with accuracy, + goal_weight · the goal head's loss (goal_head_loss)
+    against batch["goal"] (B, 3). Condition drops: batch["drop_text"/"drop_bev"] if present, else drawn
+    (draw_condition_drops) when training, else none. A planner with a goal input reads the true goal
+    (dropped with the BEV). -> (loss, metrics); with a goal head the metrics carry goal_errors against
+    the batch's mean goal (a stand-in for chance)."""
     _require(batch, ("tokens", "targets", "loss_mask", "text", "text_mask"), "planner")
     if goal_weight > 0:
         _require(batch, ("goal",), "planner (loss.goal_weight > 0)")
@@ -198,12 +217,12 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
     else:
         drop_text = drop_bev = zeros
     goal = batch.get("goal")
-    goal_xz = goal[:, :2] if getattr(model, "oracle_goal", False) and goal is not None else None
+    if getattr(model, "goal_input", False) and goal is None:
+        raise ScemosError("a planner with a goal input (model.goal_input) needs the batch key 'goal'")
+    goal_xz = goal[:, :2] if getattr(model, "goal_input", False) else None
     with_goal = bool(getattr(model, "predict_goal", False))
-    out = model.apply(variables, batch["tokens"], batch["text"], batch["text_mask"], bev, drop_text, drop_bev,
-                      train=train, goal_xz=goal_xz, return_goal=with_goal,
-                      rngs={"dropout": rng_dropout} if train else None)
-    logits, goal_pred = out if with_goal else (out, None)
+    logits = model.apply(variables, batch["tokens"], batch["text"], batch["text_mask"], bev, drop_text, drop_bev,
+                         train=train, goal_xz=goal_xz, rngs={"dropout": rng_dropout} if train else None)
     mask = batch["loss_mask"].astype(jnp.float32)
     targets = jnp.where(mask > 0, batch["targets"], 0)  # PAD targets are out of the head's range
     ce = optax.softmax_cross_entropy_with_integer_labels(logits, targets)
@@ -214,10 +233,12 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
     loss = ce_loss
     if goal is not None and with_goal:
         goal = goal.astype(jnp.float32)
-        keep = (~drop_text & ~drop_bev).astype(jnp.float32) * batch.get("weight", jnp.ones((b,), jnp.float32))
-        goal_loss = (smooth_l1(goal_pred - goal).mean(-1) * keep).sum() / jnp.maximum(keep.sum(), 1.0)
+        keep = batch.get("weight", jnp.ones((b,), jnp.float32)).astype(jnp.float32)
+        maps = model.apply(variables, batch["text"], batch["text_mask"], bev, method="goal_maps")
+        goal_loss, goal_metrics = goal_head_loss(maps, goal, keep, float(model.bev_extent))
         reference = (goal * keep[:, None]).sum(0) / jnp.maximum(keep.sum(), 1.0)
-        metrics.update(goal_loss=goal_loss, **goal_errors(goal_pred, goal, keep, reference))
+        metrics.update(goal_loss=goal_loss, **goal_metrics,
+                       **goal_errors(decode_goal(maps, float(model.bev_extent)), goal, keep, reference))
         if goal_weight > 0:
             loss = loss + goal_weight * goal_loss
     metrics["loss"] = loss

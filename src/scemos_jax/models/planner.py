@@ -4,18 +4,19 @@ Vocabulary (input ids): codes 0..K−1, END = K, PAD = K+1, BOS = K+2 (so K+3 in
 predicts K+1 classes (codes and END). Sequences start at position 0 (BOS or context codes) and are
 right-padded with PAD; logits at position i predict the token after input i.
 
-Sequence = [text tokens (Lt) | BEV patches (49) | (oracle goal, 1) | motion tokens (L)]. The prefix
+Sequence = [text tokens (Lt) | BEV patches (49) | (goal, 1) | motion tokens (L)]. The prefix
 attends within itself (padded text entries masked out); motion token i attends to the whole valid
 prefix and to motion tokens <= i. Each motion token's input = token embedding + learned position
 embedding + Dense([text pooled over its mask ; BEV pooled]). Classifier-free guidance: `drop_text` /
 `drop_bev` (B,) bool replace a sample's projected text by one learned null token (mask [1, 0, ...])
-and its BEV patches (and the oracle goal) by learned null embeddings.
+and its BEV patches (and the goal) by learned null embeddings.
 
-Goal head (`predict_goal=True`): Dense over the prefix's last-layer outputs pooled over its valid
-entries -> (B, 3), where the span ends in the body frame of the chunk start (left, forward metres)
-and its remaining length (seconds); an auxiliary target that needs the scene (`return_goal=True`).
-Oracle goal (`oracle_goal=True`): the target's body-frame (left, forward) metres `goal_xz` (B, 2)
-enter as one extra prefix token, a reference planner that is told where to go.
+Goal head (`predict_goal=True`, models/goal_locator.py): where the span ends in the body frame of the
+chunk start (left, forward metres) and its remaining length (seconds), read off the overhead BEV as
+a map of cells (`goal_maps`, trained by the planner loss; `locate` decodes it).
+Goal input (`goal_input=True`): a body-frame (left, forward) goal `goal_xz` (B, 2) enters as one extra
+prefix token. Training feeds the true span end; generation feeds the goal head's estimate (or, for
+the oracle reference row, the true target), re-estimated at every BEV re-capture.
 """
 
 from __future__ import annotations
@@ -29,9 +30,9 @@ import jax.numpy as jnp
 from scemos_jax.encoders.bev_cnn import BevCNN
 from scemos_jax.errors import ScemosError
 from scemos_jax.models.attention import TransformerBlock
+from scemos_jax.models.goal_locator import GoalLocator, decode_goal
 
 BEV_ENCODERS = ("features", "cnn")
-GOAL_DIM = 3  # (left m, forward m, seconds) of the span end, body frame of the chunk start
 
 
 def special_ids(codebook_size: int) -> dict[str, int]:
@@ -76,8 +77,11 @@ class MotionPlanner(nn.Module):
     bev_encoder: str = "features"       # features: (B, 49, Db) input; cnn: (B, H, W, 3) images
     bev_cnn_widths: tuple[int, ...] = (32, 64, 128, 256, 256)
     bev_cnn_dim: int = 256
-    oracle_goal: bool = False           # the target's body-frame (x, z) as an extra prefix token
-    predict_goal: bool = False          # the auxiliary goal head (off: checkpoints without it load)
+    goal_input: bool = False            # a body-frame goal (left, forward) as an extra prefix token
+    predict_goal: bool = False          # the goal head (off: checkpoints without it load)
+    bev_extent: float = 8.0             # metres across the overhead view (the goal head's scale)
+    goal_grid: int = 16                 # the goal head's cells per side
+    goal_widths: tuple[int, ...] = (32, 64, 64, 64)
 
     def setup(self):
         if self.bev_encoder not in BEV_ENCODERS:
@@ -101,8 +105,8 @@ class MotionPlanner(nn.Module):
         self.final_norm = nn.LayerNorm()
         self.head = nn.Dense(self.codebook_size + 1)
         if self.predict_goal:
-            self.goal_head = nn.Dense(GOAL_DIM)
-        if self.oracle_goal:
+            self.goal_head = GoalLocator(tuple(self.goal_widths), int(self.goal_grid))
+        if self.goal_input:
             self.goal_proj = nn.Dense(self.width)
             self.null_goal = self.param("null_goal", init, (self.width,))
             self.goal_segment = self.param("goal_segment", init, (self.width,))
@@ -115,8 +119,8 @@ class MotionPlanner(nn.Module):
     def _conditions(self, text, text_mask, bev, drop_text, drop_bev, goal_xz=None):
         """-> prefix (B, P, C), prefix_valid (B, P) bool, pooled condition (B, C)."""
         b = text.shape[0]
-        if self.oracle_goal and (goal_xz is None or tuple(goal_xz.shape) != (b, 2)):
-            raise ScemosError(f"an oracle-goal planner (model.oracle_goal) needs goal_xz (B, 2) body-frame metres; "
+        if self.goal_input and (goal_xz is None or tuple(goal_xz.shape) != (b, 2)):
+            raise ScemosError(f"a planner with a goal input (model.goal_input) needs goal_xz (B, 2) body-frame metres; "
                               f"got {None if goal_xz is None else tuple(goal_xz.shape)}")
         if text.ndim != 3 or text_mask.shape != text.shape[:2]:
             raise ScemosError(f"text must be (B, Lt, Dt) with mask (B, Lt); got {text.shape}, {text_mask.shape}")
@@ -136,7 +140,7 @@ class MotionPlanner(nn.Module):
         t_pool = (t * w).sum(1) / jnp.maximum(w.sum(1), 1.0)
         cond = self.cond_proj(jnp.concatenate([t_pool, v.mean(1)], axis=-1))
         parts = [t + self.segment_embed[0], v + self.bev_pos + self.segment_embed[1]]
-        if self.oracle_goal:  # the goal is scene knowledge: it is dropped with the BEV
+        if self.goal_input:  # the goal is scene knowledge: it is dropped with the BEV
             g = self.goal_proj(jnp.asarray(goal_xz, jnp.float32))
             g = jnp.where(drop_bev[:, None], self.null_goal[None], g)
             parts.append((g + self.goal_segment)[:, None])
@@ -149,13 +153,12 @@ class MotionPlanner(nn.Module):
 
     def __call__(self, tokens: jax.Array, text: jax.Array, text_mask: jax.Array, bev: jax.Array,
                  drop_text: jax.Array | None = None, drop_bev: jax.Array | None = None,
-                 train: bool = False, goal_xz: jax.Array | None = None, return_goal: bool = False):
-        """tokens (B, L) int32, text (B, Lt, Dt), text_mask (B, Lt), bev -> logits (B, L, K+1) float32,
-        and with return_goal the goal head's (B, 3) (left m, forward m, seconds) as a second output."""
+                 train: bool = False, goal_xz: jax.Array | None = None) -> jax.Array:
+        """tokens (B, L) int32, text (B, Lt, Dt), text_mask (B, Lt), bev -> logits (B, L, K+1) float32."""
         if tokens.ndim != 2 or tokens.shape[1] > self.max_len:
             raise ScemosError(f"tokens must be (B, L) with L <= max_len={self.max_len}; got {tuple(tokens.shape)}")
-        if return_goal and not self.predict_goal:
-            raise ScemosError("this planner has no goal head (model.loss.goal_weight = 0 when it was built)")
+        if self.predict_goal and self.is_initializing():
+            self.goal_maps(text, text_mask, bev)  # so that init creates the goal head's parameters
         prefix, valid, cond = self._conditions(text, text_mask, bev, drop_text, drop_bev, goal_xz)
         b, p = valid.shape
         n = tokens.shape[1]
@@ -167,13 +170,22 @@ class MotionPlanner(nn.Module):
         mask = (structure[None] & key_ok)[:, None]
         for block in self.blocks:
             x = block(x, mask, train)
-        h = self.final_norm(x)
-        logits = self.head(h[:, p:]).astype(jnp.float32)
+        return self.head(self.final_norm(x)[:, p:]).astype(jnp.float32)
+
+    def goal_maps(self, text: jax.Array, text_mask: jax.Array, bev: jax.Array) -> dict:
+        """The goal head's maps (models/goal_locator.py) from the true text and BEV (never dropped)."""
         if not self.predict_goal:
-            return logits
-        w = valid.astype(jnp.float32)[..., None]
-        goal = self.goal_head((h[:, :p] * w).sum(1) / jnp.maximum(w.sum(1), 1.0)).astype(jnp.float32)
-        return (logits, goal) if return_goal else logits
+            raise ScemosError("this planner has no goal head (model.loss.goal_weight = 0 when it was built)")
+        if self.bev_encoder == "cnn":
+            view = bev.astype(jnp.float32) / 255.0 - 0.5 if jnp.issubdtype(bev.dtype, jnp.integer) else bev
+        else:  # cached patch features on their square grid
+            side = int(round(bev.shape[1] ** 0.5))
+            view = bev.astype(jnp.float32).reshape(bev.shape[0], side, side, bev.shape[-1])
+        return self.goal_head(view, text, text_mask)
+
+    def locate(self, text: jax.Array, text_mask: jax.Array, bev: jax.Array) -> jax.Array:
+        """(B, 3) goal estimate (left m, forward m, seconds) in the body frame of the BEV's start."""
+        return decode_goal(self.goal_maps(text, text_mask, bev), float(self.bev_extent))
 
     def init_cache(self, text: jax.Array, text_mask: jax.Array, bev: jax.Array,
                    drop_text: jax.Array | None = None, drop_bev: jax.Array | None = None,

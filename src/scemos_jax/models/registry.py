@@ -29,7 +29,7 @@ SCENE_KEYS = {"repr": "scene_repr", "fusion": "scene_fusion", "grid": "scene_gri
               "voxel_widths": "scene_voxel_widths", "fusion_heads": "fusion_heads"}
 PLANNER_KEYS = {k: k for k in ("codebook_size", "width", "num_layers", "num_heads", "mlp_ratio", "dropout",
                                "max_len", "num_bev_tokens", "bev_encoder", "bev_cnn_widths", "bev_cnn_dim",
-                               "oracle_goal", "predict_goal")}
+                               "goal_input", "predict_goal", "bev_extent", "goal_grid", "goal_widths")}
 REFINER_KEYS = {k: k for k in ("width", "num_stacks", "depth", "dilation_growth", "norm", "act", "causal",
                                "use_root_height")}
 EVALUATOR_KEYS = {k: k for k in ("input_dim", "width", "num_layers", "num_heads", "embed_dim", "dropout",
@@ -50,6 +50,8 @@ def _as_dict(cfg: Any) -> dict[str, Any]:
 
 # Keys of older configs whose meaning changed: saying so beats a bare "unknown key".
 _RETIRED = {
+    "oracle_goal": "model.oracle_goal was renamed model.goal_input (the goal token is fed the goal head's "
+                   "estimate in generation, the true target only in the oracle row)",
     "dead_threshold": "model.dead_threshold (a count per batch) was replaced by model.dead_fraction (a "
                       "fraction of the uniform share of tokens per code), which changes training: retrain "
                       "this tokenizer with a current config",
@@ -130,6 +132,12 @@ def model_block(kind: str, config: Any) -> dict[str, Any]:
             block["bev_encoder"] = "cnn" if full["encoders"]["bev"] == "cnn" else "features"
         # the goal head exists only where it is trained, so planners trained without it still load
         block["predict_goal"] = float(loss.get("goal_weight", 0.0) or 0.0) > 0
+        view = str(full.get("encoders", {}).get("bev_view", "corner"))
+        if block["predict_goal"] and view != "overhead":
+            raise ScemosError(f"model.loss.goal_weight > 0 (the goal head) reads the overhead view as a map; "
+                              f"encoders.bev_view is {view!r}: set it to 'overhead' or goal_weight to 0")
+        if "data" in full and "bev_extent" in full["data"]:
+            block["bev_extent"] = float(full["data"]["bev_extent"])
     return block
 
 

@@ -59,10 +59,7 @@ def goal_validation(config, variables, batch_size: int = 32, split: str = "val")
     @jax.jit
     def predict(batch):
         bev = batch["bev_image"] if model.bev_encoder == "cnn" else batch["bev"]
-        goal_xz = batch["goal"][:, :2] if model.oracle_goal else None
-        _, goal = model.apply(variables, batch["tokens"], batch["text"], batch["text_mask"], bev,
-                              goal_xz=goal_xz, return_goal=True)
-        return goal
+        return model.apply(variables, batch["text"], batch["text_mask"], bev, method="locate")
 
     sums, total = {}, 0.0
     for batch in pipeline.make_eval_iterator(config, "planner", batch_size, split=split):
