@@ -1,22 +1,34 @@
 """`scemos bench train --config experiments/vqvae.py --config.batch_size=32`: training throughput.
 
-One record: steady-state samples_per_s (best of --repeats timed repeats after compilation, random
-batches of the task's shapes), compile_s, flops_per_step from XLA's cost analysis, achieved FLOP/s
-and its ratio to the CPU's estimated peak (see `cpu_peak_flops`). The step is the same jitted
-function the training loop runs.
+One record, two measurements of the same jitted step:
+
+- the bare step (`step_*`): steady-state steps/s and samples/s of the compiled step alone on two
+  fixed device batches (best of --repeats timed repeats after compilation), compile_s,
+  flops_per_step from XLA's cost analysis, achieved FLOP/s and its ratio to the CPU's estimated
+  peak (see `cpu_peak_flops`);
+- the loop (`loop_*`): `train.loop.train` itself in a scratch workdir, as `scemos train` runs it
+  (the grain data stream, host-to-device copies, metric intervals, logs), timed over as many
+  steady-state steps, from the dataset when `data.root` is set, else from random batches of the
+  task's shapes through the same kind of grain stream (`loop_data` says which).
+
+`loop_over_step` = loop samples/s over the bare step's mean samples/s: what the input pipeline
+and the loop's bookkeeping cost (1.0: nothing).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import os
+import sys
+import tempfile
+import time
 from typing import Any
 
-import os
-import time
-
+import grain
 import jax
 
-HELP = "training-step throughput of a model config (samples/s, FLOPs, fraction of peak)"
+HELP = "training throughput: the real loop (data included) beside the bare jitted step (steps/s, samples/s, FLOPs, fraction of peak)"
 
 STEPS_PER_REPEAT = 3
 
@@ -110,7 +122,8 @@ def compile_synthetic_step(config, batch_size: int) -> CompiledStep:
     return CompiledStep(task.name, compiled, state, batches, host_batches, rng, compile_s, _flops(compiled))
 
 
-def measure(config, repeats: int) -> dict:
+def measure_step(config, repeats: int) -> dict:
+    """The bare compiled step: `step_*` figures, compile time and the FLOP accounting."""
     from scemos_jax.train.state import host_copy
 
     batch_size = int(config.batch_size)
@@ -128,8 +141,8 @@ def measure(config, repeats: int) -> dict:
     best = min(times)
     record = {
         "benchmark": "train", "task": built.task_name, "variant": str(config.get("variant", "")),
-        "batch_size": batch_size, "samples_per_s": batch_size / best, "step_s": best,
-        "step_s_all": times, "compile_s": compile_s, "flops_per_step": flops,
+        "batch_size": batch_size, "step_samples_per_s": batch_size / best, "step_steps_per_s": 1.0 / best,
+        "step_s": best, "step_s_all": times, "compile_s": compile_s, "flops_per_step": flops,
         "backend": jax.default_backend(), "device_count": jax.device_count(),
         "final_loss": float(host_copy(metrics["loss"])),
     }
@@ -139,6 +152,67 @@ def measure(config, repeats: int) -> dict:
             peak = cpu_peak_flops()
             record.update(peak)
             record["peak_ratio"] = record["achieved_flops_per_s"] / peak["peak_flops_per_s"]
+    return record
+
+
+class _Clocked(grain.DatasetIterator):
+    """A grain iterator that notes the time of every `next` (checkpointable as its parent)."""
+
+    def __init__(self, parent, clock: list):
+        super().__init__(parent)
+        self.clock = clock
+
+    def __next__(self):
+        self.clock.append(time.perf_counter())
+        return next(self._parent)
+
+    def get_state(self):
+        return self._parent.get_state()
+
+    def set_state(self, state) -> None:
+        self._parent.set_state(state)
+
+
+def measure_loop(config, steps: int) -> dict:
+    """`train.loop.train` over 2·steps + 1 updates with one log every `steps`: the first interval
+    holds the compilation; the next `steps` updates, between two logs (each a device sync), are
+    timed from the clock of the data stream. `loop_*` figures."""
+    from scemos_jax.bench._random_batches import random_data
+    from scemos_jax.data.cache import check_cache
+    from scemos_jax.train.loop import train
+    from scemos_jax.train.tasks import get_task
+
+    from_dataset = bool(str(config.get("data", {}).get("root", "")))
+    task = get_task(config)
+    if from_dataset:
+        check_cache(config)  # prepared, as `scemos train` requires
+    else:
+        task = get_task(config, data=random_data(task.batch_spec, seed=int(config.seed)))
+    clock: list[float] = []
+    make_data = task.make_data
+    task = dataclasses.replace(task, make_data=lambda *a: _Clocked(make_data(*a), clock))
+    steps = max(int(steps), 1)
+    run = config.copy_and_resolve_references()
+    with run.unlocked():
+        run.total_steps, run.log_every = 2 * steps + 1, steps
+        run.checkpoint_every, run.keep_checkpoints, run.eval_every = 2 * steps + 1, 1, 0
+        run.plot_every_checkpoint = False
+    # The loop's progress lines go to stdout, which carries the benchmark's JSON.
+    with tempfile.TemporaryDirectory() as workdir, contextlib.redirect_stdout(sys.stderr):
+        train(run, workdir, task, progress=False)
+    # clock[0]: the batch that fixes the shapes (then rewound); clock[k]: the batch of update k.
+    seconds = (clock[2 * steps + 1] - clock[steps + 1]) / steps
+    batch_size = int(config.batch_size)
+    return {"loop_data": "dataset" if from_dataset else "random", "loop_steps": steps,
+            "loop_step_s": seconds, "loop_steps_per_s": 1.0 / seconds, "loop_samples_per_s": batch_size / seconds}
+
+
+def measure(config, repeats: int) -> dict:
+    """Both measurements in one record, and their ratio (against the bare step's mean)."""
+    record = measure_step(config, repeats)
+    record.update(measure_loop(config, max(int(repeats), 1) * STEPS_PER_REPEAT))
+    mean_step_s = sum(record["step_s_all"]) / len(record["step_s_all"])
+    record["loop_over_step"] = mean_step_s / record["loop_step_s"]
     return record
 
 
