@@ -5,6 +5,7 @@ from __future__ import annotations
 from scemos_jax.configs import load_config
 from scemos_jax.errors import ScemosError
 from scemos_jax.io_utils import check_writable
+from scemos_jax.train import distributed
 
 NAME = "train"
 # The folders train() writes in WORKDIR (checkpoints, TensorBoard events, PNG curves).
@@ -19,6 +20,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--force", action="store_true",
                         help="continue a workdir even though it was trained with a different config")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    distributed.add_arguments(parser)
 
 
 def run(args) -> int:
@@ -26,6 +28,7 @@ def run(args) -> int:
     from scemos_jax.train.loop import train
     from scemos_jax.train.tasks import get_task
 
+    distributed.initialize(args)  # before anything touches a JAX device
     config = load_config(args.config, args.config_overrides)
     if not str(config.get("data", {}).get("root", "")):
         raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")

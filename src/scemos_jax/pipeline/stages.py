@@ -15,6 +15,7 @@ tokenizer reruns tokenize, planner and refiner but not the evaluator.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import pathlib
@@ -29,6 +30,7 @@ from scemos_jax import workdir as layout
 from scemos_jax.data.validate import require_valid_dataset
 from scemos_jax.errors import ScemosError
 from scemos_jax.pipeline import blocks, markers
+from scemos_jax.train import distributed
 
 
 @dataclasses.dataclass
@@ -41,6 +43,11 @@ class Stage:
     payload: object
     run: Callable[["Context"], dict]
     folder: pathlib.Path | None = None
+
+    @property
+    def trains(self) -> bool:
+        """A training stage: the one kind that runs across several processes."""
+        return self.folder is not None
 
 
 @dataclasses.dataclass
@@ -174,7 +181,8 @@ def _check_stale(ctx: Context, stage: Stage, digest: str) -> None:
                           "the old folder aside and train again")
     # A free name: an earlier run moved aside under the same hash is kept, not replaced.
     aside = folder_safety.free_name(stage.folder.with_name(f"{stage.folder.name}.stale-{old.get('hash')}"))
-    stage.folder.rename(aside)
+    if distributed.is_main():  # the others wait at the barrier after this check
+        stage.folder.rename(aside)
     ctx.log(f"stage {stage.name}: moved the old run aside to {aside}")
 
 
@@ -189,7 +197,10 @@ def run_pipeline(config: ml_collections.ConfigDict, workdir, *, only: list[str] 
     w = pathlib.Path(workdir).resolve()
     stages = build_stages(config, w)
     require_valid_dataset(str(config.data.root), float(config.data.fps))  # before any stage or write
-    with folder_safety.folder_lock(w):  # one pipeline per workdir; creates it
+    # One pipeline per workdir, held by process 0 of a multi-process run; creates it.
+    with folder_safety.folder_lock(w) if distributed.is_main() else contextlib.nullcontext():
+        w.mkdir(parents=True, exist_ok=True)
+        distributed.barrier("scemos_pipeline_workdir")  # the others read it only once it exists
         check_pipeline_workdir(w)
         return _run_stages(config, w, stages, only, force, progress, workers, log)
 
@@ -217,8 +228,10 @@ def _run_stages(config, w: pathlib.Path, stages: list, only, force: bool, progre
     unknown = [n for n in only or [] if n not in names]
     if unknown:
         raise ScemosError(f"unknown stage(s) {', '.join(unknown)}; this config has {', '.join(names)}")
-    configs.atomic_write_text(w / configs.CONFIG_FILENAME, configs.config_to_json(config) + "\n")
     hashes = stage_hashes(stages)
+    _refuse_one_process_stages(stages, hashes, w, only)
+    if distributed.is_main():
+        configs.atomic_write_text(w / configs.CONFIG_FILENAME, configs.config_to_json(config) + "\n")
     ctx = Context(config, w, force, progress, workers, log)
     done: list[tuple[str, str]] = []
     for s in stages:
@@ -233,11 +246,30 @@ def _run_stages(config, w: pathlib.Path, stages: list, only, force: bool, progre
         if pending:
             raise ScemosError(f"stage {s.name} needs {', '.join(pending)} first")
         _check_stale(ctx, s, digest)
+        distributed.barrier(f"scemos_pipeline_{s.name}_start")
         log(f"stage {s.name}: run (hash {digest})")
         t0 = time.perf_counter()
         outputs = s.run(ctx)
         seconds = time.perf_counter() - t0
-        markers.write_marker(w, s.name, digest, seconds, outputs)
+        if distributed.is_main():
+            markers.write_marker(w, s.name, digest, seconds, outputs)
+        distributed.barrier(f"scemos_pipeline_{s.name}_done")  # every process sees the marker next
         log(f"stage {s.name}: done in {seconds:.1f} s")
         done.append((s.name, "ran"))
     return done
+
+
+def _refuse_one_process_stages(stages: list, hashes: dict, w: pathlib.Path, only) -> None:
+    """Across several processes only training stages run: prepare, tokenize and evaluate read and
+    write whole caches and reports from one process, so they are run first (or after) on their own."""
+    import jax
+
+    if jax.process_count() == 1:
+        return
+    pending = [s.name for s in stages if (only is None or s.name in only) and not s.trains
+               and not markers.is_done(w, s.name, hashes[s.name])]
+    if pending:
+        trains = ",".join(s.name for s in stages if s.trains)
+        raise ScemosError(f"stage(s) {', '.join(pending)} run in one process only: across processes name "
+                          f"training stages with --only (of {trains}) and run the others without "
+                          "--num-processes/--distributed (docs/training.md)")
