@@ -16,10 +16,12 @@ import generate_workdir as gw  # noqa: E402
 
 from scemos_jax.errors import DataError, ScemosError  # noqa: E402
 from scemos_jax.generate import generate, load_models  # noqa: E402
+from scemos_jax.generate.loop import integrate  # noqa: E402
 from scemos_jax.generate.sampling import guided_logits, top_k_filter  # noqa: E402
 from scemos_jax.generate.sensing import BatchHeightMaps  # noqa: E402
 from scemos_jax.models.vqvae import MotionVQVAE  # noqa: E402
 from scemos_jax.motion import MotionOrigin, trajectory_from_features  # noqa: E402
+from scemos_jax.motion.layout import FEATURE_DIM  # noqa: E402
 from scemos_jax.scene.heightmap import HeightMapSampler  # noqa: E402
 
 FRAMES = 40            # 10 tokens: inside one decoder window (two BEV chunks of the tiny planner's 5)
@@ -107,6 +109,22 @@ def test_maps_are_read_at_the_generated_roots(models, room):
     np.testing.assert_allclose(np.cos(m.map_poses[:, 2] - yaw[ends]), 1.0, atol=1e-6)
     sampler = HeightMapSampler(room, models.grid, models.radius, models.ceiling_cut)
     np.testing.assert_allclose(m.heightmaps, sampler.sample(m.map_poses[:, :2], m.map_poses[:, 2]), atol=1e-6)
+
+
+def test_token_by_token_root_integration_is_the_motion_trajectory():
+    # The loop integrates the root one token at a time from the pose it carries; that must be the
+    # trajectory of the whole motion at each token's last frame (a pending-velocity slip would not).
+    rng = np.random.default_rng(4)
+    n, fps = 5, 20.0
+    feats = rng.normal(0.0, 1.0, (2, 4 * n, FEATURE_DIM))
+    origin = MotionOrigin(x=STARTS[:, 0], z=STARTS[:, 1], yaw=YAWS)
+    yaw, root = trajectory_from_features(feats, origin, fps)
+    pose, pending = np.concatenate([STARTS, YAWS[:, None]], axis=1), np.zeros((2, 3))
+    for t in range(n):
+        pose, pending = integrate(pose, pending, feats[:, 4 * t:4 * t + 4], fps)
+        last = 4 * t + 3
+        np.testing.assert_allclose(pose, np.stack([root[:, last, 0], root[:, last, 2], yaw[:, last]], 1),
+                                   rtol=0, atol=1e-12)
 
 
 def test_a_box_put_under_the_path_reaches_the_decoder(models):

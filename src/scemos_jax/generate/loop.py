@@ -46,6 +46,8 @@ from scemos_jax.generate import decoder_steps, planner_steps
 from scemos_jax.generate.sampling import Sampling, mask_end, sample_tokens
 from scemos_jax.models.planner import special_ids
 from scemos_jax.motion.layout import FEATURE_DIM
+from scemos_jax.motion.origin import MotionOrigin
+from scemos_jax.motion.trajectory import decode_host
 
 
 @dataclasses.dataclass
@@ -66,17 +68,12 @@ def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: fl
     """Advance (x, z, yaw) pose (B, 3) over the pending velocity (B, 3) and frames[:, :-1]; returns the
     pose at the last frame and that frame's velocity (the next pending). frames: (B, F, 263) SI units.
 
-    Same step as motion.trajectory.decode_host: root += R(yaw)(v_left, v_fwd)/fps; yaw += v_yaw/fps.
+    The root integration of `motion.trajectory.decode_host`, resumed token by token from `pose`.
     """
-    x, z, yaw = (pose[:, i].astype(np.float64) for i in range(3))
-    vels = np.concatenate([pending[:, None], frames[:, :-1, :3].astype(np.float64)], axis=1)
-    for k in range(vels.shape[1]):
-        vy, vl, vf = vels[:, k, 0], vels[:, k, 1], vels[:, k, 2]
-        c, s = np.cos(yaw), np.sin(yaw)
-        x = x + (vl * c + vf * s) / fps
-        z = z + (-vl * s + vf * c) / fps
-        yaw = yaw + vy / fps
-    return np.stack([x, z, yaw], axis=1), frames[:, -1, :3].astype(np.float64)
+    vel = np.concatenate([pending[:, None], frames[:, :, :3]], axis=1).astype(np.float64)  # (B, F+1, 3)
+    origin = MotionOrigin(x=pose[:, 0], z=pose[:, 1], yaw=pose[:, 2])
+    yaw, xz = decode_host(vel[..., 0], vel[..., 1:3], origin, fps)  # state F: after all velocities but the last
+    return np.stack([xz[:, -1, 0], xz[:, -1, 1], yaw[:, -1]], axis=1), vel[:, -1]
 
 
 @functools.lru_cache(maxsize=1)
