@@ -223,8 +223,9 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
         if task.eval_fn is None or task.make_eval_data is None:
             raise ScemosError(f"eval_every: the {task.name} task has no validation loss; set eval_every=0")
         validation = Validation(task, config, mesh)
+        # Up to the resumed step, read alike by every process (process 0 may not have truncated the rest yet).
         best = min((r["val_loss"] for r in run_logging.read_metrics(workdir)
-                    if isinstance(r.get("val_loss"), float)), default=math.inf)  # records up to the resumed step
+                    if isinstance(r.get("val_loss"), float) and int(r["step"]) <= start), default=math.inf)
         best_checkpointer = Checkpointer(workdir, 1, folder=BEST_FOLDER)
 
     bar = tqdm(total=total, initial=start, unit="step", dynamic_ncols=True,
