@@ -340,7 +340,7 @@ def _stub_generation(monkeypatch, tmp_path):
 
     calls = {}
     models = types.SimpleNamespace(workdir=str(tmp_path / "W"), ceiling_cut=2.0)
-    monkeypatch.setattr(generation, "load_models", lambda workdir: models)
+    monkeypatch.setattr(generation, "load_models", lambda workdir, which="latest": models)
 
     def fake_generate(models, scenes, texts, starts, yaws, **kw):
         calls["starts"] = starts

@@ -186,3 +186,38 @@ def test_goal_validation_reports_error_and_chance(tokenized):
     np.testing.assert_allclose(out["goal_chance_m"], np.linalg.norm(goals[:, :2] - mean[:2], axis=1).mean(), rtol=1e-5)
     np.testing.assert_allclose(out["goal_chance_s"], np.abs(goals[:, 2] - mean[2]).mean(), rtol=1e-5)
     assert np.isfinite(out["goal_err_m"]) and out["goal_err_m"] > 0
+
+
+def test_tokenize_the_best_checkpoint(tokenized, tmp_path, capsys):
+    """`--checkpoint best` encodes with checkpoints_best/ (here other variables, at another step) and
+    names the folder after that checkpoint; the newest one's tokens stay as they are."""
+    import shutil
+
+    import jax
+
+    from scemos_jax import configs
+    from scemos_jax.train.checkpoint import BEST_FOLDER, Checkpointer, checkpoint_identity
+
+    root, config, workdir, state = tokenized
+    w = str(tmp_path / "vq")
+    shutil.copytree(workdir, w, ignore=shutil.ignore_patterns("tokens"))
+    assert cli.main(["tokenize", "--workdir", w, "--checkpoint", "best", "--no-progress"]) == 2
+    assert "checkpoints_best: no best checkpoint" in capsys.readouterr().err  # none kept yet
+    step_dtype = np.asarray(state.step).dtype  # the digest covers dtypes: keep the state's
+    best = state.replace(step=np.asarray(3, step_dtype), params=jax.tree.map(lambda p: -p, state.params))
+    ckpt = Checkpointer(w, 1, folder=BEST_FOLDER)
+    ckpt.save(best, pipeline.make_train_iterator(config, "vqvae", 2, 0, 1), configs.config_to_json(config))
+    ckpt.close()
+    assert cli.main(["tokenize", "--workdir", w, "--checkpoint", "best", "--no-progress"]) == 0
+    step, digest = checkpoint_identity(w, "best")
+    out = tokens_dir(w, which="best")
+    assert step == 3 and out.endswith(f"step3-{digest[:12]}") and capsys.readouterr().out.strip().endswith(out)
+    assert not os.path.isdir(tokens_dir(w))  # the newest checkpoint's tokens were not made
+    model = build_model("vqvae", config)
+    motion = cache.MotionCache(cache.part_dir(config, "motion"))
+    rows = motion.rows(motion.by_id["a_long"])
+    x = (np.asarray(motion.features[rows.start:rows.start + 80]) - motion.stats.mean) / motion.stats.std
+    codes, _ = model.apply({"params": best.params, **best.extra}, x[None].astype(np.float32), method=model.encode)
+    stored = TokenStore(out).sequence_codes("a_long")[:20]
+    np.testing.assert_array_equal(np.asarray(codes[0]), stored)
+    assert not np.array_equal(stored, TokenStore(tokens_dir(workdir)).sequence_codes("a_long")[:20])

@@ -28,7 +28,7 @@ from typing import Any
 import grain
 import jax
 
-HELP = "training throughput: the real loop (data included) beside the bare jitted step (steps/s, samples/s, FLOPs, fraction of peak)"
+HELP = "training throughput: the real loop (data included) beside the bare jitted step (steps/s, samples/s, FLOPs)"
 
 STEPS_PER_REPEAT = 3
 

@@ -30,6 +30,9 @@ def _start(text: str | None):
 def add_arguments(parser) -> None:
     parser.add_argument("--workdir", required=True, help="pipeline workdir (tokenizer/, planner/, refiner/, stats.npz)")
     parser.add_argument("--data", default=None, help="dataset folder (default: the planner config's data.root)")
+    parser.add_argument("--checkpoint", choices=("latest", "best"), default="latest",
+                        help="each model's newest checkpoint, or its best by validation loss (kept when trained "
+                             "with eval_every; the planner should then have trained on the best tokenizer's tokens)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--scene", default=None, metavar="ID", help="scene id (default: the first test scene)")
     where.add_argument("--scene-mesh", default=None, metavar="PATH", help="your own room: an OBJ, PLY or GLB file")
@@ -113,7 +116,7 @@ def run(args) -> int:
         raise ScemosError(f"--out-fps must be a number in (0, {MAX_OUT_FPS:g}], got {args.out_fps}")
     if any(not t.strip() for t in args.text):
         raise ScemosError("--text must not be empty")
-    models = load_models(args.workdir)
+    models = load_models(args.workdir, which=args.checkpoint)
     scene, scene_id = _scene(args, models)
     _check_out(args, models, scene_id)  # before the generation, not after it
     check_writable(args.out)  # not after the whole generation

@@ -10,6 +10,8 @@ TAKES_CONFIG_OVERRIDES = True  # --config.KEY=VALUE applies to its config
 def add_arguments(parser) -> None:
     parser.add_argument("--workdir", required=True, help="a trained VQ-VAE workdir")
     parser.add_argument("--batch", type=int, default=16, help="windows per encoder call")
+    parser.add_argument("--checkpoint", choices=("latest", "best"), default="latest",
+                        help="the newest checkpoint, or the best by validation loss (kept by eval_every > 0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -20,6 +22,6 @@ def run(args) -> int:
     if args.batch < 1:
         raise ScemosError(f"--batch must be a positive integer, got {args.batch}")
     out, built = tokenize_workdir(args.workdir, getattr(args, "config_overrides", []), args.batch,
-                                  progress=not args.no_progress)
+                                  progress=not args.no_progress, which=args.checkpoint)
     print(f"tokens {'written to' if built else 'up to date in'} {out}")
     return 0

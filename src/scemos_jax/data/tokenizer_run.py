@@ -42,8 +42,10 @@ def chunk_plan(num_frames: int, window: int, fpt: int) -> tuple[int, list[tuple[
     return n_tok, plan
 
 
-def tokenize_workdir(workdir: str, overrides=(), batch: int = 16, progress: bool = True) -> tuple[str, bool]:
-    """Write W/tokens/<checkpoint id>/; returns (directory, built) — built False when it was up to date."""
+def tokenize_workdir(workdir: str, overrides=(), batch: int = 16, progress: bool = True,
+                     which: str = "latest") -> tuple[str, bool]:
+    """Write W/tokens/<checkpoint id>/ of the newest checkpoint (`which="best"`: the best by validation
+    loss); returns (directory, built) — built False when it was up to date."""
     from scemos_jax import configs
     from scemos_jax.train.checkpoint import checkpoint_identity
 
@@ -53,18 +55,19 @@ def tokenize_workdir(workdir: str, overrides=(), batch: int = 16, progress: bool
     if str(config.get("task")) != "vqvae":
         raise ScemosError(f"{workdir} trained a {config.get('task')!r}, not the tokenizer (vqvae)")
     cache.check_cache(config)
-    step, digest = checkpoint_identity(workdir)
+    step, digest = checkpoint_identity(workdir, which)
     out = tokens_dir(workdir, step, digest)
     if cache.is_complete(out):
         return out, False
     with folder_lock(out):  # one writer of these tokens; creates the folder
         if cache.is_complete(out):  # another process finished them while we looked
             return out, False
-        _write_tokens(config, workdir, step, digest, out, batch, progress)
+        _write_tokens(config, workdir, step, digest, out, batch, progress, which)
     return out, True
 
 
-def _write_tokens(config, workdir: str, step: int, digest: str, out: str, batch: int, progress: bool) -> None:
+def _write_tokens(config, workdir: str, step: int, digest: str, out: str, batch: int, progress: bool,
+                  which: str) -> None:
     import jax
 
     from scemos_jax.models.registry import build_model
@@ -72,7 +75,7 @@ def _write_tokens(config, workdir: str, step: int, digest: str, out: str, batch:
 
     model = build_model("vqvae", config)
     # Exactly the checkpoint the output folder is named after, its state checked against `digest`.
-    _, variables = restore_model(workdir, expected_task="vqvae", step=step)
+    _, variables = restore_model(workdir, expected_task="vqvae", step=step, which=which)
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     window, fpt = int(config.data.window), int(config.data.frames_per_token)
     per = window // fpt

@@ -23,12 +23,13 @@ def checkpoint_id(step: int, digest: str) -> str:
     return f"step{int(step)}-{digest[:12]}"
 
 
-def tokens_dir(workdir: str, step: int | None = None, digest: str | None = None) -> str:
-    """W/tokens/<checkpoint id> of the given (default: newest) checkpoint."""
+def tokens_dir(workdir: str, step: int | None = None, digest: str | None = None, which: str = "latest") -> str:
+    """W/tokens/<checkpoint id> of the given checkpoint (default: the newest, or with `which="best"`
+    the best by validation loss)."""
     from scemos_jax.train.checkpoint import checkpoint_identity
 
     if step is None or digest is None:
-        step, digest = checkpoint_identity(workdir)
+        step, digest = checkpoint_identity(workdir, which)
     return os.path.join(os.path.abspath(workdir), TOKENS_DIR, checkpoint_id(step, digest))
 
 
@@ -52,15 +53,17 @@ class TokenStore:
 
 
 def open_tokens(config, expect_motion_key: str | None = None) -> TokenStore:
-    """The tokens of `config.tokenizer_workdir`'s newest checkpoint, with clear errors when absent."""
+    """The tokens of `config.tokenizer_workdir`'s newest checkpoint (its best one when the config
+    has `tokenizer_checkpoint = "best"`), with clear errors when absent."""
     workdir = str(config.get("tokenizer_workdir", "") or "")
     if not workdir:
         raise ScemosError(f"the {config.get('task')} trains on a tokenizer's outputs: pass "
                           "--config.tokenizer_workdir=W_VQ (a trained VQ-VAE workdir)")
-    directory = tokens_dir(workdir)
+    which = str(config.get("tokenizer_checkpoint", "latest"))
+    directory = tokens_dir(workdir, which=which)
     if not os.path.isfile(os.path.join(directory, "meta.json")):
-        raise ScemosError(f"{workdir} has no tokens for its newest checkpoint ({directory}); "
-                          f"run: scemos tokenize --workdir {workdir}")
+        raise ScemosError(f"{workdir} has no tokens for its {which} checkpoint ({directory}); "
+                          f"run: scemos tokenize --workdir {workdir} --checkpoint {which}")
     store = TokenStore(directory)
     if expect_motion_key is not None and store.meta["motion_key"] != expect_motion_key:
         raise ScemosError(f"{directory} was made from another dataset or frame rate (motion cache "

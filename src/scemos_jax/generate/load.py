@@ -83,8 +83,10 @@ def _image_encoder(config):
     return load_image_encoder(path)
 
 
-def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, text_encoder: Any = None) -> Models:
-    """The models of pipeline workdir W (layout above). `text_encoder` replaces the config's one."""
+def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, text_encoder: Any = None,
+                which: str = "latest") -> Models:
+    """The models of pipeline workdir W (layout above). `text_encoder` replaces the config's one;
+    `which="best"` loads each model's best checkpoint by validation loss instead of its newest."""
     from scemos_jax.models.registry import build_model
     from scemos_jax.train.checkpoint import restore_model
 
@@ -97,11 +99,11 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
     if missing:
         raise DataError(f"{root}: not a complete pipeline workdir; missing {', '.join(missing)} "
                         "(run `scemos pipeline` first)")
-    vq_cfg, vq_vars = restore_model(root / TOKENIZER, expected_task=EXPECTED_TASK[TOKENIZER])
-    pl_cfg, pl_vars = restore_model(root / PLANNER, expected_task=EXPECTED_TASK[PLANNER])
+    vq_cfg, vq_vars = restore_model(root / TOKENIZER, expected_task=EXPECTED_TASK[TOKENIZER], which=which)
+    pl_cfg, pl_vars = restore_model(root / PLANNER, expected_task=EXPECTED_TASK[PLANNER], which=which)
     refiner = refiner_params = None
     if (root / REFINER).is_dir():
-        rf_cfg, rf_vars = restore_model(root / REFINER, expected_task=EXPECTED_TASK[REFINER])
+        rf_cfg, rf_vars = restore_model(root / REFINER, expected_task=EXPECTED_TASK[REFINER], which=which)
         refiner, refiner_params = build_model("refiner", rf_cfg), rf_vars["params"]
     vqvae = build_model("vqvae", vq_cfg)
     planner = build_model("planner", pl_cfg)

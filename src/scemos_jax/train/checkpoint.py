@@ -1,7 +1,9 @@
 """Checkpoints with orbax, the one module that opens them: training saves and resumes, every reader
 (generation, evaluation, tokenizing) restores a trained model's variables through `restore_model`.
 
-Layout: WORKDIR/checkpoints/<step>/{state, data, meta}. `meta` holds the step, a SHA-256 digest of
+Layout: WORKDIR/checkpoints/<step>/{state, data, meta}, and with validation (eval_every > 0)
+WORKDIR/checkpoints_best/<step>/ (the state of the lowest validation loss; readers load it with
+`which="best"`, the newest otherwise). `meta` holds the step, a SHA-256 digest of
 the state's bytes and the config, so a truncated or garbled checkpoint is detected on every restore:
 training moves it aside (to WORKDIR/checkpoints/corrupted-<step>) and resumes from the previous one;
 readers skip to the previous one and say so.
@@ -26,6 +28,8 @@ from scemos_jax.errors import DataError, ScemosError
 from scemos_jax.train.state import TrainState, create_state, host_copy
 
 CHECKPOINTS = "checkpoints"  # WORKDIR/checkpoints/<step>
+BEST_FOLDER = "checkpoints_best"  # WORKDIR/checkpoints_best/<step>: the lowest validation loss so far
+WHICH = {"latest": CHECKPOINTS, "best": BEST_FOLDER}  # what a reader may ask for -> its folder
 ITEMS = ("state", "data", "meta")
 
 
@@ -40,9 +44,10 @@ def state_digest(state: TrainState) -> str:
     return h.hexdigest()
 
 
-def saved_steps(workdir: str | pathlib.Path) -> list[int]:
-    """Steps of the checkpoints in WORKDIR/checkpoints (orbax's `<step>` folders), without opening them."""
-    folder = pathlib.Path(workdir) / CHECKPOINTS
+def saved_steps(workdir: str | pathlib.Path, which: str = "latest") -> list[int]:
+    """Steps of the checkpoints in WORKDIR/checkpoints (`which="best"`: checkpoints_best), orbax's
+    `<step>` folders, without opening them."""
+    folder = pathlib.Path(workdir) / WHICH[which]
     if not folder.is_dir():
         return []
     return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit() and p.is_dir())
@@ -207,19 +212,26 @@ def abstract_like(state: Any) -> Any:
 # ------------------------------------------------------------------------------------- readers
 
 
-def _checkpoint_dir(workdir: pathlib.Path) -> tuple[pathlib.Path, list[int]]:
-    """WORKDIR/checkpoints and its steps; DataError when it holds none."""
-    folder = workdir / CHECKPOINTS
-    steps = saved_steps(workdir)
+def _checkpoint_dir(workdir: pathlib.Path, which: str) -> tuple[pathlib.Path, list[int]]:
+    """WORKDIR/checkpoints ("latest") or WORKDIR/checkpoints_best ("best") and its steps; DataError
+    when it holds none."""
+    if which not in WHICH:
+        raise ScemosError(f"checkpoint must be one of {', '.join(WHICH)}, got {which!r}")
+    folder = workdir / WHICH[which]
+    steps = saved_steps(workdir, which)
+    if not steps and which == "best":
+        raise DataError(f"{folder}: no best checkpoint (a run keeps one only when it validates, eval_every > 0): "
+                        "use the latest checkpoint, or train with --config.eval_every=N")
     if not steps:
         raise DataError(f"{folder}: no checkpoints (train this model first: scemos train --config ... --workdir {workdir})")
     return folder, steps
 
 
-def checkpoint_identity(train_workdir: str | pathlib.Path) -> tuple[int, str]:
-    """(step, state digest) of the newest checkpoint of a train workdir, from its meta alone (cheap:
-    no state is read). `restore_model(..., step=step)` then checks the state against that digest."""
-    folder, steps = _checkpoint_dir(pathlib.Path(train_workdir).resolve())
+def checkpoint_identity(train_workdir: str | pathlib.Path, which: str = "latest") -> tuple[int, str]:
+    """(step, state digest) of the newest checkpoint of a train workdir (`which="best"`: its best
+    one), from its meta alone (cheap: no state is read). `restore_model(..., step=step, which=which)`
+    then checks the state against that digest."""
+    folder, steps = _checkpoint_dir(pathlib.Path(train_workdir).resolve(), which)
     manager = _open_manager(folder, read_only=True)
     try:
         meta = manager.restore(steps[-1], args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
@@ -242,12 +254,13 @@ def _abstract_state(config) -> TrainState:
 
 
 def restore_model(train_workdir: str | pathlib.Path, *, expected_task: str | None = None,
-                  step: int | None = None) -> tuple[Any, dict]:
+                  step: int | None = None, which: str = "latest") -> tuple[Any, dict]:
     """(config, variables {"params", other collections ...}) of a `scemos train` workdir.
 
     The state is read against the model its `config.json` describes and its digest checked. With
     `step=None` the newest intact checkpoint is used (a newer unreadable one is named on stderr,
-    never skipped silently); with `step=N` exactly that one, or a DataError. Nothing is written.
+    never skipped silently); with `step=N` exactly that one, or a DataError. `which="best"` reads
+    checkpoints_best/ (the lowest validation loss) instead of checkpoints/. Nothing is written.
     """
     workdir = pathlib.Path(train_workdir).resolve()
     if not (workdir / configs.CONFIG_FILENAME).is_file():
@@ -255,7 +268,7 @@ def restore_model(train_workdir: str | pathlib.Path, *, expected_task: str | Non
     config = configs.config_from_workdir(workdir)
     if expected_task and config.get("task") != expected_task:
         raise DataError(f"{workdir}: config.task is {config.get('task')!r}, expected {expected_task!r}")
-    folder, steps = _checkpoint_dir(workdir)
+    folder, steps = _checkpoint_dir(workdir, which)
     if step is not None:
         if int(step) not in steps:
             raise DataError(f"{folder}: no checkpoint at step {step} (steps {steps})")

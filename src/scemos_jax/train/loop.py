@@ -24,7 +24,7 @@ from tqdm import tqdm
 from scemos_jax import configs, folder_safety
 from scemos_jax.errors import ScemosError
 from scemos_jax.train import logging as run_logging
-from scemos_jax.train.checkpoint import Checkpointer, abstract_like, saved_steps
+from scemos_jax.train.checkpoint import BEST_FOLDER, Checkpointer, abstract_like, saved_steps
 from scemos_jax.train.optim import learning_rate_schedule, make_optimizer
 from scemos_jax.train.sharding import local_batch_size, make_mesh, replicate, replicated, shard_batch
 from scemos_jax.train.state import TrainState, all_finite, create_state, host_copy
@@ -83,9 +83,6 @@ class MetricsInterval:
         first = self.last_step + 1
         self.last_step, self.total, self.count = int(step), None, 0
         return mean, first
-
-
-BEST_FOLDER = "checkpoints_best"  # the state of the lowest validation loss so far
 
 
 class Validation:
