@@ -83,3 +83,31 @@ def test_best_asked_of_a_run_that_kept_none_is_a_one_line_error(tmp_path, toy_re
     with pytest.raises(ScemosError, match="checkpoint must be one of latest, best, got 'newest'"):
         restore_model(tmp_path / "w", which="newest")
     assert restore_model(tmp_path / "w")[1]  # the latest is still there
+
+
+def test_generate_checkpoint_best_reaches_every_model(tmp_path, capsys):
+    """`scemos generate --checkpoint best` reads checkpoints_best/ of the tokenizer, planner and
+    refiner: a one-line error while none holds one, the models once each does."""
+    import shutil
+
+    import generate_workdir as gw
+
+    from scemos_jax.cli import main
+    from scemos_jax.generate import load_models
+
+    w = gw.write_tiny_workdir(tmp_path / "W")
+    argv = ["generate", "--workdir", str(w), "--checkpoint", "best", "--text", "walk", "--out", str(tmp_path / "o")]
+    assert main(argv) == 2
+    assert capsys.readouterr().err.strip().endswith(f"{w / 'tokenizer' / 'checkpoints_best'}: no best checkpoint "
+                                                    "(a run keeps one only when it validates, eval_every > 0): use "
+                                                    "the latest checkpoint, or train with --config.eval_every=N")
+    # The newest state stands in as each model's best one, one model at a time: each is read from there.
+    for name, missing_next in (("tokenizer", "planner"), ("planner", "refiner"), ("refiner", None)):
+        shutil.copytree(w / name / "checkpoints", w / name / "checkpoints_best")
+        if missing_next:
+            with pytest.raises(DataError, match=f"{missing_next}/checkpoints_best: no best checkpoint"):
+                load_models(w, which="best", text_encoder=gw.HashedTextEncoder())
+    best = load_models(w, which="best", text_encoder=gw.HashedTextEncoder())
+    latest = load_models(w, text_encoder=gw.HashedTextEncoder())
+    assert _equal(best.planner_params, latest.planner_params) and _equal(best.vqvae_vars, latest.vqvae_vars)
+    assert _equal(best.refiner_params, latest.refiner_params)
