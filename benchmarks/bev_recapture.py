@@ -22,7 +22,7 @@ def main() -> None:
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
     import generate_workdir as gw  # a deterministic text featuriser: no MiniLM download or load
 
-    from scemos_jax.data.synthetic.room import make_room
+    from scemos_jax.sources.procedural.room import make_room
     from scemos_jax.generate import generate
     from scemos_jax.bench._random_models import random_models
 

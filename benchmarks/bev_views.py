@@ -28,7 +28,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
-    from scemos_jax.data.synthetic.room import make_room
+    from scemos_jax.sources.procedural.room import make_room
     from scemos_jax.scene.bev import BevRenderer
     from scemos_jax.scene.overhead import OverheadRenderer
 

@@ -27,11 +27,11 @@ import numpy as np
 import optax
 
 from scemos_jax.configs import load_config
-from scemos_jax.data import pipeline
+from scemos_jax.train import input_pipeline
 from scemos_jax.io_utils import atomic_write_text
 from scemos_jax.models.goal_locator import GoalLocator, decode_goal
 from scemos_jax.models.losses import goal_head_loss
-from scemos_jax.pipeline.blocks import model_config
+from scemos_jax.model_configs import model_config
 from scemos_jax.train.task_planner import train_goal_mean
 
 NAV_METRES = 1.0
@@ -40,7 +40,7 @@ NAV_METRES = 1.0
 def _split_arrays(cfg, split: str, batch: int) -> dict:
     keys = ("bev_image", "text", "text_mask", "goal", "weight")
     parts = {k: [] for k in keys}
-    for b in pipeline.make_eval_iterator(cfg, "planner", batch, split=split):
+    for b in input_pipeline.make_eval_iterator(cfg, "planner", batch, split=split):
         for k in keys:
             parts[k].append(np.asarray(b[k]))
     out = {k: np.concatenate(v) for k, v in parts.items()}
@@ -87,7 +87,7 @@ def main(argv=None) -> int:
     m = cfg.model
     extent = float(cfg.data.bev_extent)
     head = GoalLocator(tuple(m.goal_widths), int(m.goal_grid))
-    it = pipeline.make_train_iterator(cfg, "planner", args.batch)
+    it = input_pipeline.make_train_iterator(cfg, "planner", args.batch)
     first = next(it)
 
     def view(b):

@@ -1,5 +1,5 @@
 """A plain eager PyTorch copy of the planner (scemos_jax.models.planner.MotionPlanner with the BEV
-CNN of scemos_jax.encoders.bev_cnn), for benchmarks.
+CNN of scemos_jax.models.bev_cnn), for benchmarks.
 
 Same prefix [text (Lt) | 49 BEV patches | motion tokens], the same attention mask, per-token
 condition projection, learned null embeddings for classifier-free guidance, pre-LN blocks (tanh

@@ -4,7 +4,7 @@
 Each model block IS the single-model config of its file (`vqvae.py`, `planner.py`, ...), built by
 that file's own `get_config(variant)`, so `scemos pipeline` trains exactly what `scemos train` would.
 The top-level `data` and `encoders` blocks are copied into every model block when a stage runs
-(scemos_jax.pipeline.blocks), so the models never disagree on the dataset, frame rate or encoders.
+(scemos_jax.model_configs), so the models never disagree on the dataset, frame rate or encoders.
 
 Variants: tiny (whole pipeline in a minute or two on a 2-core CPU), demo (`make demo`: synth +
 pipeline + samples within 15 minutes there), synthetic (about two hours on the 2-core CPU sandbox, the

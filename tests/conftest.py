@@ -32,7 +32,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from scemos_jax.data import Annotation, DatasetWriter, SceneMesh, SceneObject  # noqa: E402
+from scemos_jax.dataset import Annotation, DatasetWriter, SceneMesh, SceneObject
 
 if _OWN_JAX_CACHE is not None:  # in case a plugin imported jax before this file set the environment
     jax.config.update("jax_compilation_cache_dir", _OWN_JAX_CACHE)

@@ -7,7 +7,7 @@ import numpy as np
 
 from conftest import box_scene, walking_joints
 from scemos_jax import configs
-from scemos_jax.data import Annotation, DatasetWriter
+from scemos_jax.dataset import Annotation, DatasetWriter
 
 # (id, scene, start xz, end xz, capture frames, fps, annotations (start, end, text, action))
 SEQUENCES = [
@@ -41,14 +41,14 @@ def save_untrained_tokenizer(config, workdir):
     """A tokenizer workdir with one checkpoint of freshly initialised variables (no training)."""
     import jax
 
-    from scemos_jax.data import pipeline
+    from scemos_jax.train import input_pipeline
     from scemos_jax.train.checkpoint import Checkpointer
     from scemos_jax.train.optim import make_optimizer
     from scemos_jax.train.state import create_state
     from scemos_jax.train.tasks import get_task
 
     task = get_task(config)
-    data = pipeline.make_train_iterator(config, "vqvae", 2, 0, 1)
+    data = input_pipeline.make_train_iterator(config, "vqvae", 2, 0, 1)
     batch = next(data)
     tx = make_optimizer(config.optimizer, int(config.total_steps))
     # Random variables of the model's shapes: compiling the real init takes ~20 s on this CPU, and

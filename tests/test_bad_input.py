@@ -15,11 +15,11 @@ from conftest import box_scene, walking_joints
 from random_motions import random_motion
 from scemos_jax import configs
 from scemos_jax.cli import main
-from scemos_jax.data import Annotation, DatasetWriter, open_dataset, validate_dataset
-from scemos_jax.data.importers.joint_plausibility import implausible
-from scemos_jax.data.importers.joints_folder import import_joints
-from scemos_jax.data.prepare import prepare
-from scemos_jax.data.validate import require_valid_dataset
+from scemos_jax.dataset import Annotation, DatasetWriter, open_dataset, validate_dataset
+from scemos_jax.sources.importers.joint_plausibility import implausible
+from scemos_jax.sources.importers.joints_folder import import_joints
+from scemos_jax.features.prepare import prepare
+from scemos_jax.dataset.validate import require_valid_dataset
 from scemos_jax.errors import DataError, ScemosError
 from trumans_fixture import write_obj
 

@@ -173,8 +173,8 @@ def test_probe_runs_once_and_is_cached(monkeypatch, tmp_path):
 
 def test_bev_command_on_a_written_dataset(tmp_path):
     from scemos_jax.cli import main
-    from scemos_jax.data.types import Annotation, SceneMesh, SceneObject
-    from scemos_jax.data.writer import DatasetWriter
+    from scemos_jax.dataset.types import Annotation, SceneMesh, SceneObject
+    from scemos_jax.dataset.writer import DatasetWriter
     import imageio.v3 as iio
 
     mesh = room(with_ceiling=False)
@@ -297,7 +297,7 @@ def test_overhead_is_deterministic_and_checks_its_inputs(overhead):
 def test_cache_key_includes_the_view():
     from ml_collections import ConfigDict
 
-    from scemos_jax.data import cache
+    from scemos_jax.features import cache
 
     def inputs(**enc_data):
         c = ConfigDict({"data": {"bev_size": 64, "bev_capture_stride": 12, "bev_spp": 4, "bev_extent": 8.0},

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from scemos_jax.cli import main
-from scemos_jax.data import validate_dataset
-from scemos_jax.data.writer import write_npz
+from scemos_jax.dataset import validate_dataset
+from scemos_jax.dataset.writer import write_npz
 
 
 def _edit_json(root, rel, fn):

@@ -11,7 +11,8 @@ import ml_collections
 import numpy as np
 import pytest
 
-from scemos_jax.data.tokens import checkpoint_id, open_tokens, tokens_dir
+from scemos_jax.features.token_store import checkpoint_id
+from scemos_jax.train.tokens import open_tokens, tokens_dir
 from scemos_jax.errors import DataError, ScemosError
 from scemos_jax.train.checkpoint import checkpoint_identity, restore_model, saved_steps
 from scemos_jax.train.logging import read_metrics

@@ -167,7 +167,7 @@ def _vqvae_config(root, *more):
 
 @pytest.mark.parametrize("where", ["root", "inside", "parent"])
 def test_the_cache_is_never_written_among_the_dataset(tmp_path, where):
-    from scemos_jax.data.prepare import prepare
+    from scemos_jax.features.prepare import prepare
 
     d = write_tiny_dataset(tmp_path / "d")
     cache_dir = {"root": d, "inside": d / "motions" / "cache", "parent": tmp_path}[where]
@@ -178,8 +178,8 @@ def test_the_cache_is_never_written_among_the_dataset(tmp_path, where):
 
 
 def test_a_cache_part_has_one_builder(tmp_path):
-    from scemos_jax.data import cache
-    from scemos_jax.data.prepare import prepare
+    from scemos_jax.features import cache
+    from scemos_jax.features.prepare import prepare
 
     d = write_tiny_dataset(tmp_path / "d")
     config = _vqvae_config(d)

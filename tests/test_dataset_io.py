@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import box_scene, walking_joints, write_tiny_dataset
-from scemos_jax.data import Annotation, DatasetWriter, SceneObject, open_dataset, validate_dataset
-from scemos_jax.data.writer import npy_header
+from scemos_jax.dataset import Annotation, DatasetWriter, SceneObject, open_dataset, validate_dataset
+from scemos_jax.dataset.writer import npy_header
 from scemos_jax.errors import DataError
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from scemos_jax.cli import main
-from scemos_jax.data.synthetic.world import synthesize
+from scemos_jax.sources.procedural.world import synthesize
 
 pytestmark = pytest.mark.slow
 

@@ -10,7 +10,7 @@ import pytest
 from generate_workdir import walking_stats, write_train_workdir
 from pipeline_fixtures import write_long_dataset
 from scemos_jax.configs import load_config
-from scemos_jax.data import open_dataset
+from scemos_jax.dataset import open_dataset
 from scemos_jax.evaluate.embed import MotionEmbedder
 from scemos_jax.evaluate.manifest import build_manifest
 from scemos_jax.evaluate.report import write_report

@@ -8,7 +8,7 @@ import optax
 import pytest
 import trimesh
 
-from scemos_jax.data.planner_samples import span_goal
+from scemos_jax.features.planner_samples import span_goal
 from scemos_jax.models.goal_locator import GoalLocator, cell_goal, decode_goal, goal_cell
 from scemos_jax.models.losses import goal_head_loss
 from scemos_jax.scene.overhead import OverheadRenderer

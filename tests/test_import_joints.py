@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from scemos_jax.cli import main
-from scemos_jax.data import open_dataset, validate_dataset
-from scemos_jax.data.importers.joints_folder import import_joints
+from scemos_jax.dataset import open_dataset, validate_dataset
+from scemos_jax.sources.importers.joints_folder import import_joints
 from scemos_jax.errors import DataError
 from trumans_fixture import write_obj
 

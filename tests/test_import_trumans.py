@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from scemos_jax.cli import main
-from scemos_jax.data import open_dataset, validate_dataset
-from scemos_jax.data.importers.action_text import find_target, infer_action
-from scemos_jax.data.importers.restricted_unpickle import load_pickled_npy, restricted_loads
-from scemos_jax.data.importers.trumans import TrumansOptions, check_trumans, import_trumans
-from scemos_jax.data.importers.trumans_layout import natural_key
-from scemos_jax.data.importers.trumans_scene import row_to_column
-from scemos_jax.data.importers.trumans_split import room_splits, split_of_rank
+from scemos_jax.dataset import open_dataset, validate_dataset
+from scemos_jax.sources.importers.action_text import find_target, infer_action
+from scemos_jax.sources.importers.restricted_unpickle import load_pickled_npy, restricted_loads
+from scemos_jax.sources.importers.trumans import TrumansOptions, check_trumans, import_trumans
+from scemos_jax.sources.importers.trumans_layout import natural_key
+from scemos_jax.sources.importers.trumans_scene import row_to_column
+from scemos_jax.sources.importers.trumans_split import room_splits, split_of_rank
 from scemos_jax.errors import DataError
 from trumans_fixture import (
     AUGMENT_OK, BED, GAP_SEGMENT, LIVING, OBJECT_MESHES, SCENE_LIST, SPARE_A, SPARE_B, augment_matrix,
@@ -244,7 +244,7 @@ def test_smplx_path_equals_smplx_forward_with_male_default_and_betas_npy(release
 
 
 def test_smplx_fit_to_human_joints_is_reported(release, tmp_path):
-    from scemos_jax.data.importers.body_joints import SmplxJoints
+    from scemos_jax.sources.importers.body_joints import SmplxJoints
     from test_body_smplx import write_random_smplx
 
     src = _copy(release, tmp_path)
@@ -299,7 +299,7 @@ def test_preview_puts_the_sitting_pelvis_on_the_chair_placed_from_object_pose(re
 
 
 def test_interrupted_import_resumes_and_leaves_no_dst(release, tmp_path, monkeypatch):
-    from scemos_jax.data.importers import trumans
+    from scemos_jax.sources.importers import trumans
 
     out = str(tmp_path / "data")
     staged = []
@@ -402,7 +402,7 @@ def test_action_rule_and_target_rule():
     assert infer_action("step onto the platform") == "step_up"
     assert infer_action("step down from the platform") == "step_down"
     assert infer_action("pick up the cup") == "idle"
-    from scemos_jax.data.types import SceneObject
+    from scemos_jax.dataset.types import SceneObject
 
     objs = [SceneObject(i, lab, lab, (0.5, 0.5, 0.5), (x, 0, 0), (x + 1, 1, 1)) for i, (lab, x) in
             enumerate([("chair", 0.0), ("chair", 5.0), ("table", 2.0)])]

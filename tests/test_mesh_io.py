@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from scemos_jax.data.types import SceneMesh
+from scemos_jax.dataset.types import SceneMesh
 from scemos_jax.errors import DataError
 from scemos_jax.scene.mesh_io import load_mesh
 

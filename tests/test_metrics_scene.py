@@ -7,7 +7,7 @@ import pytest
 
 from conftest import REST_POSE, box_scene, box_triangles
 from scemos_jax.body.capsules import capsule_points
-from scemos_jax.data import SceneMesh
+from scemos_jax.dataset import SceneMesh
 from scemos_jax.evaluate import metrics
 from scemos_jax.evaluate.interaction import interaction_frames, object_mesh, rectangle_distance
 from scemos_jax.evaluate.scene_sdf import VoxelSDF, signed_distance

@@ -8,7 +8,7 @@ import numpy as np
 import optax
 import pytest
 
-from scemos_jax.encoders.bev_cnn import BevCNN, adaptive_avg_pool
+from scemos_jax.models.bev_cnn import BevCNN, adaptive_avg_pool
 from scemos_jax.errors import ScemosError
 from scemos_jax.models.losses import planner_loss
 from scemos_jax.models.planner import MotionPlanner, decode_step, guided_logits, init_cache, special_ids

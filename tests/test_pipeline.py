@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 
 from pipeline_fixtures import tiny_config, write_long_dataset
-from scemos_jax.data import cache, open_dataset, pipeline
-from scemos_jax.data.prepare import prepare
-from scemos_jax.data.windows import (capture_frame_of, sequence_motion, token_map_frames, window_index,
+from scemos_jax.features import cache
+from scemos_jax.dataset import open_dataset
+from scemos_jax.train import input_pipeline
+from scemos_jax.features.prepare import prepare
+from scemos_jax.features.windows import (capture_frame_of, sequence_motion, token_map_frames, window_index,
                                      window_starts)
 from scemos_jax.motion import resample
 from scemos_jax.motion.heading import body_heading
@@ -49,7 +51,7 @@ def test_sequence_motion_root_is_the_true_root(prepared):
 
 def test_window_heightmaps_match_direct_sampling(prepared):
     root, config = prepared
-    records, loader = pipeline.make_source(config, "vqvae", "train")
+    records, loader = input_pipeline.make_source(config, "vqvae", "train")
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     ds = open_dataset(root)
     sampler = HeightMapSampler(ds.scene("room_a").mesh, grid=16, radius=0.6, ceiling_cut=2.0)
@@ -78,14 +80,14 @@ def _take(it, n):
 
 def test_iterator_is_deterministic_and_resumes(prepared):
     _, config = prepared
-    a = pipeline.make_train_iterator(config, "vqvae", 4, 0, 1)
-    b = pipeline.make_train_iterator(config, "vqvae", 4, 0, 1)
+    a = input_pipeline.make_train_iterator(config, "vqvae", 4, 0, 1)
+    b = input_pipeline.make_train_iterator(config, "vqvae", 4, 0, 1)
     first_a, first_b = _take(a, 3), _take(b, 3)
     for x, y in zip(first_a, first_b):
         np.testing.assert_array_equal(x["motion"], y["motion"])
     state = a.get_state()
     expected = _take(a, 4)  # crosses an epoch boundary (fewer than 16 train windows)
-    resumed = pipeline.make_train_iterator(config, "vqvae", 4, 0, 1)
+    resumed = input_pipeline.make_train_iterator(config, "vqvae", 4, 0, 1)
     resumed.set_state(state)
     for x, y in zip(expected, _take(resumed, 4)):
         np.testing.assert_array_equal(x["motion"], y["motion"])
@@ -96,24 +98,24 @@ def test_iterator_is_deterministic_and_resumes(prepared):
 def test_seed_changes_the_order(prepared):
     _, config = prepared
     other = tiny_config("vqvae", str(config.data.root), "--config.data.shuffle_seed=7")
-    x = next(pipeline.make_train_iterator(config, "vqvae", 4, 0, 1))["motion"]
-    y = next(pipeline.make_train_iterator(other, "vqvae", 4, 0, 1))["motion"]
+    x = next(input_pipeline.make_train_iterator(config, "vqvae", 4, 0, 1))["motion"]
+    y = next(input_pipeline.make_train_iterator(other, "vqvae", 4, 0, 1))["motion"]
     assert not np.array_equal(x, y)
 
 
 def test_host_shards_are_disjoint_and_cover():
-    shards = [set(pipeline.host_shard(23, i, 3).tolist()) for i in range(3)]
+    shards = [set(input_pipeline.host_shard(23, i, 3).tolist()) for i in range(3)]
     assert set.union(*shards) == set(range(23))
     assert sum(len(s) for s in shards) == 23
 
 
 def test_two_hosts_see_different_windows(prepared):
     _, config = prepared
-    records, loader = pipeline.make_source(config, "vqvae", "train")
+    records, loader = input_pipeline.make_source(config, "vqvae", "train")
     seen = []
     for host in range(2):
-        it = pipeline.make_train_iterator(config, "vqvae", 1, host, 2)
-        n = len(pipeline.host_shard(len(records), host, 2))
+        it = input_pipeline.make_train_iterator(config, "vqvae", 1, host, 2)
+        n = len(input_pipeline.host_shard(len(records), host, 2))
         seen.append({next(it)["motion"].tobytes() for _ in range(n)})
     assert not seen[0] & seen[1]
     every = {loader(i)["motion"][None].tobytes() for i in range(len(records))}
@@ -122,10 +124,10 @@ def test_two_hosts_see_different_windows(prepared):
 
 def test_eval_iterator_pads_to_fixed_shapes(prepared):
     _, config = prepared
-    batches = list(pipeline.make_eval_iterator(config, "vqvae", 4))
+    batches = list(input_pipeline.make_eval_iterator(config, "vqvae", 4))
     assert all(b["motion"].shape == (4, 80, 263) for b in batches)
     weights = np.concatenate([b["weight"] for b in batches])
-    val_windows = len(pipeline.window_records(cache.MotionCache(cache.part_dir(config, "motion")), "val", 80, 4))
+    val_windows = len(input_pipeline.window_records(cache.MotionCache(cache.part_dir(config, "motion")), "val", 80, 4))
     assert weights.sum() == val_windows and len(weights) % 4 == 0
 
 
@@ -135,12 +137,12 @@ def test_worker_processes_give_the_same_batches_and_resume(prepared):
     """grain worker processes re-import scemos_jax and jax (tens of seconds on the shared 2 cores)."""
     _, config = prepared
     workers = tiny_config("vqvae", str(config.data.root), "--config.data.num_workers=1")
-    a, b = pipeline.make_train_iterator(workers, "vqvae", 4), pipeline.make_train_iterator(config, "vqvae", 4)
+    a, b = input_pipeline.make_train_iterator(workers, "vqvae", 4), input_pipeline.make_train_iterator(config, "vqvae", 4)
     for x, y in zip(_take(a, 2), _take(b, 2)):
         np.testing.assert_array_equal(x["heightmap"], y["heightmap"])
     state = a.get_state()
     expected = _take(a, 2)
-    resumed = pipeline.make_train_iterator(workers, "vqvae", 4)
+    resumed = input_pipeline.make_train_iterator(workers, "vqvae", 4)
     resumed.set_state(state)
     for x, y in zip(expected, _take(resumed, 2)):
         np.testing.assert_array_equal(x["motion"], y["motion"])

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scemos_jax.data.pipeline import oversample, planner_data
-from scemos_jax.data.planner_samples import (Span, annotation_tokens, draw_chunk, is_navigation, planner_row,
+from scemos_jax.train.input_pipeline import oversample, planner_data
+from scemos_jax.features.planner_samples import (Span, annotation_tokens, draw_chunk, is_navigation, planner_row,
                                              span_goal, special_ids, split_span)
 from scemos_jax.errors import ScemosError
 

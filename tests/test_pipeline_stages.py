@@ -9,7 +9,7 @@ from scemos_jax import configs
 from scemos_jax.errors import ScemosError
 from scemos_jax import workdir as layout
 from scemos_jax.pipeline import markers, plan_stages, run_pipeline
-from scemos_jax.pipeline.blocks import model_config
+from scemos_jax.model_configs import model_config
 
 SPEC = "experiments/scemos.py:tiny"
 

@@ -12,9 +12,10 @@ import pytest
 
 from pipeline_fixtures import tiny_config, write_long_dataset
 from scemos_jax import cli
-from scemos_jax.data import cache, chunked, open_dataset
-from scemos_jax.data import prepare as prep
-from scemos_jax.data.prepare import prepare
+from scemos_jax.features import cache, chunked
+from scemos_jax.dataset import open_dataset
+from scemos_jax.features import prepare as prep
+from scemos_jax.features.prepare import prepare
 from scemos_jax.errors import ScemosError
 
 

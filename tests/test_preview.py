@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 
 from conftest import box_scene, walking_joints
 from scemos_jax.cli import main
-from scemos_jax.data import Annotation
+from scemos_jax.dataset import Annotation
 from scemos_jax.viz.preview import annotation_text, output_frame_indices
 from scemos_jax.viz.scene_drawing import draw_scene_top
 from scemos_jax.viz.skeleton_drawing import heading, to_plot3d

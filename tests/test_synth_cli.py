@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from scemos_jax.cli import main
-from scemos_jax.data import open_dataset, validate_dataset
-from scemos_jax.data.synthetic import world
-from scemos_jax.data.synthetic.gait import RANGES, gait_figures, gait_problems, strides
-from scemos_jax.data.synthetic.sequences import Rejected
-from scemos_jax.data.synthetic.world import split_scenes
+from scemos_jax.dataset import open_dataset, validate_dataset
+from scemos_jax.sources.procedural import world
+from scemos_jax.sources.procedural.gait import RANGES, gait_figures, gait_problems, strides
+from scemos_jax.sources.procedural.sequences import Rejected
+from scemos_jax.sources.procedural.world import split_scenes
 
 
 @pytest.fixture(scope="session")

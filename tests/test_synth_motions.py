@@ -5,19 +5,19 @@ import numpy as np
 import pytest
 
 from scemos_jax.body.capsules import CAPSULES, capsule_points, penetration_depth
-from scemos_jax.data.synthetic import actions as act
-from scemos_jax.data.synthetic.character import make_character
-from scemos_jax.data.synthetic.checks import (
+from scemos_jax.sources.procedural import actions as act
+from scemos_jax.sources.procedural.character import make_character
+from scemos_jax.sources.procedural.checks import (
     MAX_BONE_DRIFT, MAX_FOOT_SLIDE, bone_drift, check_sequence, foot_contacts, foot_slide)
-from scemos_jax.data.synthetic.gait import MIN_WALK_DISTANCE, RANGES, gait_figures, gait_problems, strides
-from scemos_jax.data.synthetic.locomotion import SWING_FRAC, animate_steps, feet_of
-from scemos_jax.data.synthetic.motion_rig import pose_joints, standing_params, two_bone_ik
-from scemos_jax.data.synthetic.paths import BLEND_TURN, MAX_STEP_TURN, path_steps, plan_path
-from scemos_jax.data.types import Annotation
-from scemos_jax.data.synthetic.motion_sdf import CulledSdf
-from scemos_jax.data.synthetic.room import make_room
-from scemos_jax.data.synthetic.room_box import Box
-from scemos_jax.data.synthetic.sequences import Rejected, make_sequence
+from scemos_jax.sources.procedural.gait import MIN_WALK_DISTANCE, RANGES, gait_figures, gait_problems, strides
+from scemos_jax.sources.procedural.locomotion import SWING_FRAC, animate_steps, feet_of
+from scemos_jax.sources.procedural.motion_rig import pose_joints, standing_params, two_bone_ik
+from scemos_jax.sources.procedural.paths import BLEND_TURN, MAX_STEP_TURN, path_steps, plan_path
+from scemos_jax.dataset.types import Annotation
+from scemos_jax.sources.procedural.motion_sdf import CulledSdf
+from scemos_jax.sources.procedural.room import make_room
+from scemos_jax.sources.procedural.room_box import Box
+from scemos_jax.sources.procedural.sequences import Rejected, make_sequence
 
 FPS = 30.0
 
@@ -138,7 +138,7 @@ def test_turns_are_blended_into_the_first_steps():
 
 @pytest.mark.parametrize("off_deg, on_the_spot", [(0, False), (90, False), (170, True)])
 def test_walks_turn_on_the_spot_only_for_a_target_behind(off_deg, on_the_spot):
-    from scemos_jax.data.synthetic.sequences import _Builder
+    from scemos_jax.sources.procedural.sequences import _Builder
     room = make_room(np.random.default_rng(3), "s")
     free = np.argwhere(room.free.main_component())
     a, goal = room.free.to_world(free[0])[0], room.free.to_world(free[-1])[0]

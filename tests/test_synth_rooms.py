@@ -11,10 +11,10 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scemos_jax.data.synthetic.colors import CATEGORY_HUES
-from scemos_jax.data.synthetic.furniture import CATEGORIES
-from scemos_jax.data.synthetic.room import CEILING_CUT, Box, FreeSpaceGrid, Room, make_room
-from scemos_jax.data.synthetic.room_geometry import (points_in_polygon, rect_quad, rects_overlap, signed_area_xz,
+from scemos_jax.sources.procedural.colors import CATEGORY_HUES
+from scemos_jax.sources.procedural.furniture import CATEGORIES
+from scemos_jax.sources.procedural.room import CEILING_CUT, Box, FreeSpaceGrid, Room, make_room
+from scemos_jax.sources.procedural.room_geometry import (points_in_polygon, rect_quad, rects_overlap, signed_area_xz,
                                                      triangulate_polygon)
 from scemos_jax.errors import ScemosError
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scemos_jax.data.synthetic.world import make_scene, scene_tasks, split_scenes
+from scemos_jax.sources.procedural.world import make_scene, scene_tasks, split_scenes
 from scemos_jax.errors import ScemosError
 
 

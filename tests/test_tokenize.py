@@ -11,10 +11,11 @@ import pytest
 
 from pipeline_fixtures import save_untrained_tokenizer, tiny_config, write_long_dataset
 from scemos_jax import cli
-from scemos_jax.data import cache, pipeline
-from scemos_jax.data.prepare import prepare
-from scemos_jax.data.tokenizer_run import chunk_plan
-from scemos_jax.data.tokens import TokenStore, tokens_dir
+from scemos_jax.features import cache
+from scemos_jax.train import input_pipeline
+from scemos_jax.features.prepare import prepare
+from scemos_jax.features.token_store import TokenStore
+from scemos_jax.train.tokens import chunk_plan, tokens_dir
 from scemos_jax.errors import ScemosError
 from scemos_jax.models.registry import build_model
 
@@ -61,7 +62,7 @@ def test_tokens_cover_every_sequence(tokenized, capsys):
 def test_refiner_stream_reads_reconstructions(tokenized):
     root, _, workdir, _ = tokenized
     config = tiny_config("refiner", root, f"--config.tokenizer_workdir={workdir}")
-    records, loader = pipeline.make_source(config, "refiner", "train")
+    records, loader = input_pipeline.make_source(config, "refiner", "train")
     store = TokenStore(tokens_dir(workdir))
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     seq, start = (int(v) for v in records[2])
@@ -72,7 +73,7 @@ def test_refiner_stream_reads_reconstructions(tokenized):
     rows = motion.rows(seq)
     true = (np.asarray(motion.features[rows.start + start:rows.start + start + 80]) - motion.stats.mean) / motion.stats.std
     np.testing.assert_allclose(example["trajectory"], true[:, :3], rtol=1e-6)
-    batch = next(pipeline.make_train_iterator(config, "refiner", 4, 0, 1))
+    batch = next(input_pipeline.make_train_iterator(config, "refiner", 4, 0, 1))
     assert batch["motion"].shape == (4, 80, 263) and batch["trajectory"].shape == (4, 80, 3)
 
 
@@ -81,9 +82,9 @@ def test_planner_stream_uses_tokens_text_and_bev(tokenized):
     config = tiny_config("planner", root, f"--config.tokenizer_workdir={workdir}")
     config.data.bev_capture_stride = 150  # few renders: the test checks wiring, not images
     with pytest.raises(ScemosError, match="scemos prepare --config planner:tiny"):
-        pipeline.make_train_iterator(config, "planner", 4, 0, 1)
+        input_pipeline.make_train_iterator(config, "planner", 4, 0, 1)
     prepare(config, workers=1, progress=False, log=lambda _: None)
-    records, loader = pipeline.make_source(config, "planner", "train")
+    records, loader = input_pipeline.make_source(config, "planner", "train")
     store = TokenStore(tokens_dir(workdir))
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     # a_long's second annotation: capture [150, 330) -> tokens [12, 28) (109 feature frames), 12 of context
@@ -99,7 +100,7 @@ def test_planner_stream_uses_tokens_text_and_bev(tokenized):
     # first span frame: model 48 -> capture 144 -> the render at capture frame 0 (stride 150)
     np.testing.assert_array_equal(row["bev_image"], bev.images[bev.row("a_long", 0)])
     assert row["bev_image"].shape == (32, 32, 3) and row["bev_image"].dtype == np.uint8
-    batch = next(pipeline.make_train_iterator(config, "planner", 4, 0, 1))
+    batch = next(input_pipeline.make_train_iterator(config, "planner", 4, 0, 1))
     assert batch["tokens"].shape == (4, 40) and batch["text_mask"].dtype == bool
 
 
@@ -108,20 +109,20 @@ def test_missing_tokens_name_the_tokenize_command(tokenized, tmp_path):
     workdir, _ = save_untrained_tokenizer(config, tmp_path / "other")
     refiner = tiny_config("refiner", root, f"--config.tokenizer_workdir={workdir}")
     with pytest.raises(ScemosError, match=f"run: scemos tokenize --workdir {workdir}"):
-        pipeline.make_source(refiner, "refiner", "train")
+        input_pipeline.make_source(refiner, "refiner", "train")
 
 
 def test_planner_training_draws_goals_and_resume(tokenized):
     """Inner chunk starts keep the true preceding tokens, some rows start from BOS, every row's goal is
     where its annotation ends (a_long walks straight), and the drawn stream is seeded and resumable."""
-    from scemos_jax.data.planner_samples import Span, draw_chunk, special_ids
+    from scemos_jax.features.planner_samples import Span, draw_chunk, special_ids
 
     root, _, workdir, _ = tokenized
     config = tiny_config("planner", root, f"--config.tokenizer_workdir={workdir}",
                          "--config.rows.p_inner_start=1.0", "--config.rows.p_bos=0.3")
     config.data.bev_capture_stride = 150
     prepare(config, workers=1, progress=False, log=lambda _: None)
-    records, loader = pipeline.make_source(config, "planner", "train")
+    records, loader = input_pipeline.make_source(config, "planner", "train")
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     codes = TokenStore(tokens_dir(workdir)).sequence_codes("a_long")
     bos = special_ids(32)["bos"]
@@ -151,14 +152,14 @@ def test_planner_training_draws_goals_and_resume(tokenized):
     goal = loader.goal(i)
     np.testing.assert_allclose(goal[:2], [0.0, np.hypot(3.9, 3.2) * (324 - 144) / 329], atol=0.01)
     np.testing.assert_allclose(goal[2], (108 - 48) / 10.0, atol=1e-5)
-    a, b = (pipeline.make_train_iterator(config, "planner", 4, 0, 1) for _ in range(2))
+    a, b = (input_pipeline.make_train_iterator(config, "planner", 4, 0, 1) for _ in range(2))
     first = [next(a) for _ in range(2)]
     for x, y in zip(first, [next(b) for _ in range(2)]):
         np.testing.assert_array_equal(x["tokens"], y["tokens"])
         np.testing.assert_array_equal(x["goal"], y["goal"])
     state = a.get_state()
     expected = [next(a) for _ in range(3)]
-    resumed = pipeline.make_train_iterator(config, "planner", 4, 0, 1)
+    resumed = input_pipeline.make_train_iterator(config, "planner", 4, 0, 1)
     resumed.set_state(state)
     for x, y in zip(expected, [next(resumed) for _ in range(3)]):
         np.testing.assert_array_equal(x["tokens"], y["tokens"])
@@ -176,10 +177,10 @@ def test_goal_validation_reports_error_and_chance(tokenized):
     prepare(config, workers=1, progress=False, log=lambda _: None)
     model = build_model("planner", config)
     assert model.predict_goal
-    row = next(pipeline.make_eval_iterator(config, "planner", 2))
+    row = next(input_pipeline.make_eval_iterator(config, "planner", 2))
     variables = numpy_variables(model, row["tokens"], row["text"], row["text_mask"], row["bev_image"])
     out = task_planner.goal_validation(config, variables, batch_size=4)
-    records, loader = pipeline.make_source(config, "planner", "val")
+    records, loader = input_pipeline.make_source(config, "planner", "val")
     goals = np.stack([loader.goal(i) for i in range(len(records))])
     mean = task_planner.train_goal_mean(config)
     assert out["chunks"] == len(records) > 0
@@ -206,7 +207,7 @@ def test_tokenize_the_best_checkpoint(tokenized, tmp_path, capsys):
     step_dtype = np.asarray(state.step).dtype  # the digest covers dtypes: keep the state's
     best = state.replace(step=np.asarray(3, step_dtype), params=jax.tree.map(lambda p: -p, state.params))
     ckpt = Checkpointer(w, 1, folder=BEST_FOLDER)
-    ckpt.save(best, pipeline.make_train_iterator(config, "vqvae", 2, 0, 1), configs.config_to_json(config))
+    ckpt.save(best, input_pipeline.make_train_iterator(config, "vqvae", 2, 0, 1), configs.config_to_json(config))
     ckpt.close()
     assert cli.main(["tokenize", "--workdir", w, "--checkpoint", "best", "--no-progress"]) == 0
     step, digest = checkpoint_identity(w, "best")

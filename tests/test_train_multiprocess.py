@@ -44,7 +44,7 @@ SCEMOS = ("import sys; sys.modules['torch'] = None; from scemos_jax.train import
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    from scemos_jax.data.prepare import prepare
+    from scemos_jax.features.prepare import prepare
 
     root = write_long_dataset(tmp_path_factory.mktemp("multiprocess") / "long")
     prepare(tiny_config("vqvae", root, *OVERRIDES), workers=1, progress=False, log=lambda _: None)

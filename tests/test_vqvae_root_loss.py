@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from scemos_jax import configs
-from scemos_jax.data import cache
+from scemos_jax.features import cache
 from scemos_jax.errors import ScemosError
 from scemos_jax.evaluate import metrics
 from scemos_jax.models.losses import root_trajectory_terms, vqvae_loss

@@ -98,7 +98,7 @@ def dataset_strays(path: os.PathLike | str, limit: int = 5) -> Optional[list[str
     The format's files (docs/dataset_format.md): dataset.json, motions/{joints.npy, sequences.json,
     extra/*.npy}, scenes/<id>/{scene.json, *.npz}, and the default feature cache cache/<part>-<key>/.
     """
-    from scemos_jax.data.types import FORMAT_NAME
+    from scemos_jax.dataset.types import FORMAT_NAME
 
     root = pathlib.Path(path)
     try:

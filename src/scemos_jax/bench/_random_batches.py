@@ -1,6 +1,6 @@
 """Random batches of a task's `batch_spec` as a checkpointable grain stream: for `scemos bench
 train` and the tests (timing and wiring need only the shapes). Real runs read the dataset through
-`scemos_jax.data.pipeline`. Batch i is a pure function of (seed, i), so resumed runs and any
+`scemos_jax.train.input_pipeline`. Batch i is a pure function of (seed, i), so resumed runs and any
 process count see the same data.
 """
 

@@ -25,14 +25,14 @@ def run(args) -> list[dict]:
     import jax
 
     from scemos_jax import configs
-    from scemos_jax.data import pipeline
+    from scemos_jax.train import input_pipeline
     from scemos_jax.errors import ScemosError
 
     if not args.config:
         raise ScemosError("bench pipeline needs --config experiments/FILE.py[:variant] and --config.data.root=DATA")
     config = configs.load_config(args.config, getattr(args, "config_overrides", []))
     task_name, batch = str(config.task), int(config.batch_size)
-    it = pipeline.make_train_iterator(config, task_name, batch, 0, 1)
+    it = input_pipeline.make_train_iterator(config, task_name, batch, 0, 1)
     sample = next(it)
     for _ in range(2):  # warm the workers, memory maps and samplers
         next(it)

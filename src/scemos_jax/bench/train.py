@@ -178,7 +178,7 @@ def measure_loop(config, steps: int) -> dict:
     holds the compilation; the next `steps` updates, between two logs (each a device sync), are
     timed from the clock of the data stream. `loop_*` figures."""
     from scemos_jax.bench._random_batches import random_data
-    from scemos_jax.data.cache import check_cache
+    from scemos_jax.features.cache import check_cache
     from scemos_jax.train.loop import train
     from scemos_jax.train.tasks import get_task
 

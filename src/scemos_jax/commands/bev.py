@@ -45,7 +45,7 @@ def run(args) -> int:
 
     from scemos_jax.folder_safety import refuse_existing_file
 
-    from scemos_jax.data import open_dataset
+    from scemos_jax.dataset import open_dataset
     from scemos_jax.scene.bev import render_bev
 
     start = parse_start(args.start)

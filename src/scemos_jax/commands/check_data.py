@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from scemos_jax.data.reader import open_dataset
-from scemos_jax.data.validate import summarize_dataset, validate_dataset
+from scemos_jax.dataset.reader import open_dataset
+from scemos_jax.dataset.validate import summarize_dataset, validate_dataset
 
 NAME = "check-data"
 HELP = "validate a dataset folder: exit 0 with a summary, or list every problem and exit 1"

@@ -59,7 +59,7 @@ def _showcase_instructions(dataset, count: int) -> list[tuple[str, str]]:
 def run(args) -> int:
     from scemos_jax import folder_safety
     from scemos_jax.commands.evaluate import is_report
-    from scemos_jax.data import open_dataset
+    from scemos_jax.dataset import open_dataset
 
     out = os.path.abspath(args.out)
     data, work, samples = (os.path.join(out, name) for name in ("data", "work", "samples"))

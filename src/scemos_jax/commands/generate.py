@@ -57,7 +57,7 @@ def _scene(args, models):
 
         return load_mesh(args.scene_mesh), os.path.splitext(os.path.basename(args.scene_mesh))[0]
     from scemos_jax import configs
-    from scemos_jax.data.reader import open_dataset
+    from scemos_jax.dataset.reader import open_dataset
 
     root = args.data or str(configs.config_from_workdir(os.path.join(models.workdir, "planner")).data.get("root", ""))
     if not root:

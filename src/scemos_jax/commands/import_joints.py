@@ -17,7 +17,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from scemos_jax.data.importers.joints_folder import import_joints
+    from scemos_jax.sources.importers.joints_folder import import_joints
 
     s = import_joints(args.src, args.out, fps=args.fps, overwrite=args.overwrite, progress=sys.stderr.isatty())
     print(f"{s['out']}: {s['sequences']} sequences, {s['frames']} frames, {s['scenes']} scenes. "

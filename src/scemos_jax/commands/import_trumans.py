@@ -40,7 +40,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from scemos_jax.data.importers.trumans import TrumansOptions, check_trumans, import_trumans
+    from scemos_jax.sources.importers.trumans import TrumansOptions, check_trumans, import_trumans
 
     if args.min_frames < 1:
         raise ScemosError(f"--min-frames must be at least 1, got {args.min_frames}")
@@ -55,7 +55,7 @@ def run(args) -> int:
         c = check_trumans(args.src, options)
         _print_report(c["report"])
         if args.preview:
-            from scemos_jax.data.importers.trumans_preview import write_previews
+            from scemos_jax.sources.importers.trumans_preview import write_previews
 
             for line in write_previews(c["checked"], args.preview, args.preview_count, options.fps):
                 print(line)

@@ -18,8 +18,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from scemos_jax import configs
-    from scemos_jax.data import cache
-    from scemos_jax.data.prepare import prepare
+    from scemos_jax.features import cache
+    from scemos_jax.features.prepare import prepare
     from scemos_jax.errors import ScemosError
     from scemos_jax.io_utils import check_writable
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from scemos_jax.data.reader import open_dataset
+from scemos_jax.dataset.reader import open_dataset
 from scemos_jax.errors import ScemosError
 
 NAME = "preview"

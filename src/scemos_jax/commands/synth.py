@@ -21,7 +21,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from scemos_jax.data.synthetic.world import synthesize
+    from scemos_jax.sources.procedural.world import synthesize
 
     path = synthesize(args.out, num_scenes=args.scenes, seed=args.seed,
                       sequences_per_scene=args.sequences_per_scene, workers=args.workers,

@@ -16,7 +16,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from scemos_jax.data.tokenizer_run import tokenize_workdir
+    from scemos_jax.train.tokens import tokenize_workdir
     from scemos_jax.errors import ScemosError
 
     if args.batch < 1:

@@ -24,7 +24,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from scemos_jax.data.cache import check_cache
+    from scemos_jax.features.cache import check_cache
     from scemos_jax.train.loop import train
     from scemos_jax.train.tasks import get_task
 

@@ -48,8 +48,8 @@ def content_hash(manifest: dict) -> str:
 
 def build_manifest(root: str, fps: float, max_cases: int, max_frames: int, min_frames: int, seed: int) -> dict:
     """The manifest of dataset `root` (deterministic: same dataset and params -> same bytes)."""
-    from scemos_jax.data import open_dataset
-    from scemos_jax.data.cache import dataset_identity
+    from scemos_jax.dataset import open_dataset
+    from scemos_jax.features.cache import dataset_identity
     from scemos_jax.evaluate.cases import stratum
     from scemos_jax.motion.heading import body_heading
 
@@ -120,7 +120,7 @@ def read_manifest(path) -> dict:
 
 def manifest_for(path, root: str, fps: float, max_cases: int, max_frames: int, min_frames: int, seed: int) -> dict:
     """The manifest at `path`, built there first when missing; refuses one made for other inputs."""
-    from scemos_jax.data.cache import dataset_identity
+    from scemos_jax.features.cache import dataset_identity
 
     path = pathlib.Path(path)
     params = {"max_cases": int(max_cases), "max_frames": int(max_frames), "min_frames": int(min_frames),

@@ -22,8 +22,9 @@ def reconstruction_row(tokenizer_config, tokenizer_dir: str, scene_sdf, split: s
 
     scene_sdf(scene_id) -> a signed distance function of that scene (cached by the caller).
     """
-    from scemos_jax.data import cache
-    from scemos_jax.data.tokens import TokenStore, tokens_dir
+    from scemos_jax.features import cache
+    from scemos_jax.features.token_store import TokenStore
+    from scemos_jax.train.tokens import tokens_dir
     from scemos_jax.motion import MotionOrigin, joints_from_features, trajectory_from_features
 
     motion = cache.MotionCache(cache.part_dir(tokenizer_config, "motion"))

@@ -73,7 +73,7 @@ def teacher_cases(ds, cases: list, store, fps: float, frames_per_token: int) -> 
     holding its first frame begins (≤ 3 model frames earlier), and the tokenizer's codes of its
     test motion from there (int32 (frames / 4,), the last
     code repeated where the sequence's codes run out). store: the tokenizer's TokenStore."""
-    from scemos_jax.data.planner_samples import annotation_tokens
+    from scemos_jax.features.planner_samples import annotation_tokens
     from scemos_jax.motion.heading import body_heading
 
     out, tokens = [], []
@@ -173,13 +173,13 @@ def git_commit() -> str | None:
 def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = True,
                      log: Callable[[str], None] = print) -> dict:
     """Build (or read) W/manifest.json, score every row, write `out` (default W/report.json) + .md."""
-    from scemos_jax.data import open_dataset
-    from scemos_jax.data.cache import dataset_identity
+    from scemos_jax.dataset import open_dataset
+    from scemos_jax.features.cache import dataset_identity
     from scemos_jax.evaluate.embed import MotionEmbedder
     from scemos_jax.evaluate.reconstruction import reconstruction_row
     from scemos_jax.generate import load_models
     from scemos_jax.motion.normalize import load_stats
-    from scemos_jax.pipeline import blocks
+    from scemos_jax import model_configs
 
     w = pathlib.Path(workdir).resolve()
     root = str(config.data.root)
@@ -218,7 +218,8 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
         # The same samples with the decoded root kept: what the refiner changes, and nothing else.
         add_row("SceMoS without refiner", unrefined)
     if bool(ev.get("teacher_forced", True)):
-        from scemos_jax.data.tokens import TokenStore, tokens_dir
+        from scemos_jax.features.token_store import TokenStore
+        from scemos_jax.train.tokens import tokens_dir
 
         store = TokenStore(tokens_dir(str(w / layout.TOKENIZER)))
         missing = sorted({c["sequence"] for c in cases} - set(store.by_id))
@@ -247,10 +248,10 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
               if SHUFFLED in per_case else {})
 
     table2 = {}
-    tok_cfg = blocks.model_config(config, "tokenizer", w)
+    tok_cfg = model_configs.model_config(config, "tokenizer", w)
     table2["SceMoS tokenizer (height map)"] = reconstruction_row(tok_cfg, str(w / layout.TOKENIZER), scenes.sdf)
     if (a1 / layout.TOKENIZER / "tokens").is_dir():
-        a1_cfg = blocks.model_config(config, "a1_tokenizer", w)
+        a1_cfg = model_configs.model_config(config, "a1_tokenizer", w)
         table2["A1 (scene-agnostic)"] = reconstruction_row(a1_cfg, str(a1 / layout.TOKENIZER), scenes.sdf)
 
     report = {

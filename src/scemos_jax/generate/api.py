@@ -29,7 +29,7 @@ from scemos_jax.generate.start import free_start
 from scemos_jax.motion import MotionOrigin, joints_from_features, with_trajectory
 
 SCENE_SOURCES = ("generated", "ground_truth")  # where each token's height map is read
-BEV_SEED = 0  # the seed the training cache renders BEVs with (data/cache.py)
+BEV_SEED = 0  # the seed the training cache renders BEVs with (features/cache.py)
 
 
 @dataclasses.dataclass

@@ -134,7 +134,7 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
 
 def bev_view_fields(config) -> dict:
     """Models' bev_view / bev_extent fields from a planner config (cache.bev_view reads and checks them)."""
-    from scemos_jax.data import cache
+    from scemos_jax.features import cache
 
     view = cache.bev_view(config)
     return {"bev_view": view["view"], **({"bev_extent": view["extent"]} if "extent" in view else {})}

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from scemos_jax.data.types import Annotation, SceneMesh
+from scemos_jax.dataset.types import Annotation, SceneMesh
 from scemos_jax.io_utils import atomic_save_npz
 from scemos_jax.motion import resample
 from scemos_jax.scene.mesh_io import load_mesh

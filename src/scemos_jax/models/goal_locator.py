@@ -13,7 +13,7 @@ colour and class the text names decide which cells light up; two coordinate chan
 the position in the view (the body stands at the centre). A 1×1 conv gives (score, offset ahead, offset
 left) per cell; the remaining length (seconds) comes from the pooled features and the text.
 
-Coordinates: goals are body-frame (left m, forward m, seconds), as `data/planner_samples.span_goal`.
+Coordinates: goals are body-frame (left m, forward m, seconds), as `features/planner_samples.span_goal`.
 """
 
 from __future__ import annotations

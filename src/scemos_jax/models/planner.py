@@ -27,7 +27,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from scemos_jax.encoders.bev_cnn import BevCNN
+from scemos_jax.models.bev_cnn import BevCNN
 from scemos_jax.errors import ScemosError
 from scemos_jax.models.attention import TransformerBlock
 from scemos_jax.models.goal_locator import GoalLocator, decode_goal

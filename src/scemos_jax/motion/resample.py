@@ -35,3 +35,9 @@ def resample(joints, src_fps: float, dst_fps: float, axis: int = -3):
     a, b = xp.take(joints, xp.asarray(lo), axis=axis), xp.take(joints, xp.asarray(lo + 1), axis=axis)
     w = xp.asarray(w.astype(np.float64 if joints.dtype == np.float64 else np.float32))
     return a + (b - a) * w
+
+
+def model_frame_count(num_capture_frames: int, src_fps: float, model_fps: float) -> int:
+    """Model-rate joint frames that `resample` makes from `num_capture_frames` frames."""
+    probe = np.zeros((int(num_capture_frames), 1, 1), np.float32)
+    return int(resample(probe, float(src_fps), float(model_fps)).shape[0])

@@ -27,9 +27,10 @@ import ml_collections
 
 from scemos_jax import configs, folder_safety
 from scemos_jax import workdir as layout
-from scemos_jax.data.validate import require_valid_dataset
+from scemos_jax.dataset.validate import require_valid_dataset
 from scemos_jax.errors import ScemosError
-from scemos_jax.pipeline import blocks, markers
+from scemos_jax import model_configs
+from scemos_jax.pipeline import markers
 from scemos_jax.train import distributed
 
 
@@ -72,7 +73,7 @@ def _train(cfg: ml_collections.ConfigDict, folder: pathlib.Path):
 
 def _tokenize(folder: pathlib.Path):
     def run(ctx: Context) -> dict:
-        from scemos_jax.data.tokenizer_run import tokenize_workdir
+        from scemos_jax.train.tokens import tokenize_workdir
 
         out, _ = tokenize_workdir(str(folder), progress=ctx.progress)
         return {"tokens": out}
@@ -81,8 +82,8 @@ def _tokenize(folder: pathlib.Path):
 
 def _prepare(model_cfgs: list, stats_targets: list):
     def run(ctx: Context) -> dict:
-        from scemos_jax.data import cache
-        from scemos_jax.data.prepare import prepare
+        from scemos_jax.features import cache
+        from scemos_jax.features.prepare import prepare
 
         for cfg in model_cfgs:
             prepare(cfg, None, ctx.workers, progress=ctx.progress, log=lambda line: ctx.log(f"  {line}"))
@@ -109,20 +110,20 @@ def _cfg(c: ml_collections.ConfigDict) -> dict:
 
 def build_stages(config: ml_collections.ConfigDict, workdir) -> list[Stage]:
     """Every stage of `config` in order (the A1 stages only when config.baselines.a1)."""
-    blocks.check_pipeline_config(config)
+    model_configs.check_pipeline_config(config)
     w = pathlib.Path(workdir).resolve()
-    cfg = {name: blocks.model_config(config, name, w) for name in blocks.MODEL_BLOCKS}
+    cfg = {name: model_configs.model_config(config, name, w) for name in model_configs.MODEL_BLOCKS}
     use_a1 = bool(config.get("baselines", {}).get("a1", False))
     a1_dir = layout.baseline_dir(w)
-    prep_cfgs = [cfg[n] for n in blocks.MODEL_BLOCKS]
+    prep_cfgs = [cfg[n] for n in model_configs.MODEL_BLOCKS]
     stats = [w / layout.STATS]
     if use_a1:
-        cfg["a1_tokenizer"] = blocks.model_config(config, "a1_tokenizer", w)
-        cfg["a1_planner"] = blocks.model_config(config, "planner", w, "a1_tokenizer", a1_dir / layout.TOKENIZER)
-        cfg["a1_refiner"] = blocks.model_config(config, "refiner", w, "a1_tokenizer", a1_dir / layout.TOKENIZER)
+        cfg["a1_tokenizer"] = model_configs.model_config(config, "a1_tokenizer", w)
+        cfg["a1_planner"] = model_configs.model_config(config, "planner", w, "a1_tokenizer", a1_dir / layout.TOKENIZER)
+        cfg["a1_refiner"] = model_configs.model_config(config, "refiner", w, "a1_tokenizer", a1_dir / layout.TOKENIZER)
         prep_cfgs.append(cfg["a1_tokenizer"])
         stats.append(a1_dir / layout.STATS)
-    from scemos_jax.data.cache import dataset_identity
+    from scemos_jax.features.cache import dataset_identity
 
     identity = dataset_identity(str(config.data.root))
     prep_payload = {"dataset": identity, "inputs": [{k: _cfg(c)[k] for k in ("data", "scene", "encoders", "task")}

@@ -1,7 +1,7 @@
 """Load a scene as one validated triangle mesh (metres, y up) from a file or an in-memory object.
 
 Accepted inputs: a path to an OBJ / PLY / GLB / GLTF / OFF / STL file, a `trimesh.Trimesh`, a
-`trimesh.Scene` (its geometry is concatenated), a `scemos_jax.data.types.SceneMesh`, or any object
+`trimesh.Scene` (its geometry is concatenated), a `scemos_jax.dataset.types.SceneMesh`, or any object
 with a `.mesh` attribute holding one of those (a dataset Scene). Every problem raises `DataError`
 naming the source and what is wrong.
 """

@@ -50,7 +50,7 @@ def goal_validation(config, variables, batch_size: int = 32, split: str = "val")
     import jax
     import jax.numpy as jnp
 
-    from scemos_jax.data import pipeline
+    from scemos_jax.train import input_pipeline
     from scemos_jax.models.losses import goal_errors
 
     model = build_model("planner", config)
@@ -62,7 +62,7 @@ def goal_validation(config, variables, batch_size: int = 32, split: str = "val")
         return model.apply(variables, batch["text"], batch["text_mask"], bev, method="locate")
 
     sums, total = {}, 0.0
-    for batch in pipeline.make_eval_iterator(config, "planner", batch_size, split=split):
+    for batch in input_pipeline.make_eval_iterator(config, "planner", batch_size, split=split):
         batch = {k: jnp.asarray(v) for k, v in batch.items()}
         n = float(batch["weight"].sum())
         errs = goal_errors(predict(batch), batch["goal"], batch["weight"], reference)
@@ -74,8 +74,8 @@ def goal_validation(config, variables, batch_size: int = 32, split: str = "val")
 
 def train_goal_mean(config) -> np.ndarray:
     """(3,) mean goal (left m, forward m, seconds) of the recorded chunks of the train split."""
-    from scemos_jax.data import pipeline
+    from scemos_jax.train import input_pipeline
 
-    records, loader = pipeline.make_source(config, "planner", "train")
+    records, loader = input_pipeline.make_source(config, "planner", "train")
     goals = [loader.goal(i) for i in range(len(records))]
     return np.mean(goals, axis=0).astype(np.float32) if goals else np.zeros(3, np.float32)

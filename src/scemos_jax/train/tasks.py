@@ -63,25 +63,25 @@ def get_task(config: ml_collections.ConfigDict, data: DataFn | None = None) -> T
 
 
 def pipeline_data(task_name: str) -> DataFn:
-    """The real training stream, from `scemos_jax.data.pipeline.make_train_iterator`."""
+    """The real training stream, from `scemos_jax.train.input_pipeline.make_train_iterator`."""
 
     def make(config, local_batch: int, process_index: int, process_count: int):
-        from scemos_jax.data import pipeline
+        from scemos_jax.train import input_pipeline
 
         if not str(config.data.get("root", "")):
             raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
-        return pipeline.make_train_iterator(config, task_name, local_batch, process_index, process_count)
+        return input_pipeline.make_train_iterator(config, task_name, local_batch, process_index, process_count)
 
     return make
 
 
 def pipeline_eval_data(task_name: str) -> DataFn:
-    """One ordered pass over the val split, from `scemos_jax.data.pipeline.make_eval_iterator`."""
+    """One ordered pass over the val split, from `scemos_jax.train.input_pipeline.make_eval_iterator`."""
 
     def make(config, local_batch: int, process_index: int, process_count: int):
-        from scemos_jax.data import pipeline
+        from scemos_jax.train import input_pipeline
 
-        return pipeline.make_eval_iterator(config, task_name, local_batch, process_index, process_count, split="val")
+        return input_pipeline.make_eval_iterator(config, task_name, local_batch, process_index, process_count, split="val")
 
     return make
 

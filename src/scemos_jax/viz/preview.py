@@ -12,7 +12,7 @@ from typing import Optional, Sequence as Seq
 import numpy as np
 from tqdm import tqdm
 
-from scemos_jax.data.types import Annotation, SceneMesh, SceneObject
+from scemos_jax.dataset.types import Annotation, SceneMesh, SceneObject
 from scemos_jax.errors import ScemosError
 from scemos_jax.viz.scene_drawing import draw_floor_grid, draw_scene_3d, draw_scene_top, set_3d_limits
 from scemos_jax.viz.skeleton_drawing import Skeleton3D, TopSkeleton

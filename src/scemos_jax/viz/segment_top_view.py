@@ -11,7 +11,7 @@ from typing import Optional, Sequence as Seq
 
 import numpy as np
 
-from scemos_jax.data.types import SceneMesh, SceneObject
+from scemos_jax.dataset.types import SceneMesh, SceneObject
 from scemos_jax.io_utils import atomic_path
 from scemos_jax.viz.scene_drawing import draw_scene_top
 

@@ -1,0 +1,61 @@
+"""The single-model configs of one pipeline run, derived from the pipeline config's blocks.
+
+The top-level `data` keys (root, cache_dir, fps, num_workers) and the whole `encoders` block are
+copied into each model block, and the planner and refiner are pointed at their tokenizer's
+workdir, so every model reads the same dataset, cache and encoders.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import ml_collections
+
+from scemos_jax import workdir as layout
+from scemos_jax.errors import ScemosError
+
+SHARED_DATA_KEYS = ("root", "cache_dir", "fps", "num_workers")
+MODEL_BLOCKS = {"tokenizer": "vqvae", "planner": "planner", "refiner": "refiner", "evaluator": "evaluator"}
+
+
+def _with_shared(config: ml_collections.ConfigDict, block: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
+    out = ml_collections.ConfigDict(block.to_dict())
+    with out.unlocked():
+        for key in SHARED_DATA_KEYS:
+            if key in config.data:
+                out.data[key] = config.data[key]
+        for key, value in config.encoders.items():
+            out.encoders[key] = value
+        out.seed = int(config.seed)
+    return out
+
+
+def check_pipeline_config(config: ml_collections.ConfigDict) -> None:
+    """Clear errors for a pipeline config that cannot run (missing root, codebook mismatch, ...)."""
+    for name in ("data", "encoders", "tokenizer", "planner", "refiner", "evaluator", "evaluate"):
+        if name not in config:
+            raise ScemosError(f"pipeline config lacks the {name!r} block (use experiments/scemos.py)")
+    if not str(config.data.get("root", "")):
+        raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
+    for name, task in MODEL_BLOCKS.items():
+        if config[name].get("task") != task:
+            raise ScemosError(f"config.{name}.task must be {task!r}, got {config[name].get('task')!r}")
+    k_vq, k_pl = int(config.tokenizer.model.codebook_size), int(config.planner.model.codebook_size)
+    if k_vq != k_pl:
+        raise ScemosError(f"config.planner.model.codebook_size={k_pl} differs from the tokenizer's {k_vq}")
+
+
+def model_config(config: ml_collections.ConfigDict, name: str, workdir, tokenizer_block: str = "tokenizer",
+                 tokenizer_dir: pathlib.Path | None = None) -> ml_collections.ConfigDict:
+    """The config `scemos train` gets for model `name` of this pipeline (data/encoders shared)."""
+    block = config[name] if name in config else config.baselines[name]
+    out = _with_shared(config, block)
+    if out.task in ("planner", "refiner"):
+        tok_dir = tokenizer_dir or layout.model_dir(workdir, layout.TOKENIZER)
+        with out.unlocked():
+            out.tokenizer_workdir = str(pathlib.Path(tok_dir).resolve())
+            if out.task == "planner":
+                out.model.codebook_size = int(config[tokenizer_block].model.codebook_size
+                                              if tokenizer_block in config
+                                              else config.baselines[tokenizer_block].model.codebook_size)
+    return out
