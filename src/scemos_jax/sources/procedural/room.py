@@ -23,6 +23,8 @@ from .room_shape import WALL_THICKNESS, make_outline, wall_boxes
 
 __all__ = ["Box", "FreeSpaceGrid", "Room", "make_room"]
 
+# the label that datasets and scene.json files on disk carry; kept so one seed gives the same bytes
+GENERATOR = "scemos_jax.data.synthetic"
 GENERATOR_VERSION = 1
 CEILING_CUT = 2.0        # m; surfaces above this are not "underfoot" (matches the height map's ray start)
 WALL_HEIGHT_RANGE = (2.4, 2.8)
@@ -124,7 +126,7 @@ def make_room(rng: np.random.Generator, scene_id: str) -> Room:
     boxes = [b for p in placed for b in p.boxes] + walls
     free = field.grid()
     info = {
-        "generator": "scemos_jax.sources.procedural", "generator_version": GENERATOR_VERSION,
+        "generator": GENERATOR, "generator_version": GENERATOR_VERSION,
         "shape": shape, **shape_params,
         "polygon": polygon.round(4).tolist(), "floor_area": round(floor_area, 4),
         "wall_height": wall_height, "wall_thickness": WALL_THICKNESS,

@@ -13,7 +13,7 @@ from tqdm import tqdm
 from scemos_jax.dataset.writer import DatasetWriter
 from scemos_jax.errors import ScemosError
 from scemos_jax.sources.procedural.character import FPS
-from scemos_jax.sources.procedural.room import make_room
+from scemos_jax.sources.procedural.room import GENERATOR, make_room
 from scemos_jax.sources.procedural.sequences import Rejected, make_sequence
 
 MOTIONS_VERSION = 2       # 2: the gait of docs/synthetic_motions.md (steady pelvis, heel-off, blended turns)
@@ -84,7 +84,7 @@ def synthesize(out_dir: str, num_scenes: int = 100, seed: int = 0, sequences_per
         raise ScemosError(f"--sequences-per-scene must be >= 1, got {sequences_per_scene}")
     splits = split_scenes(num_scenes, seed)
     tasks = scene_tasks(seed, splits, sequences_per_scene, train_sequences_per_scene, max_seconds)
-    info = {"generator": "scemos_jax.sources.procedural", "motions_version": MOTIONS_VERSION, "seed": seed,
+    info = {"generator": GENERATOR, "motions_version": MOTIONS_VERSION, "seed": seed,
             "num_scenes": num_scenes, "sequences_per_scene": sequences_per_scene, "fps": FPS,
             "max_seconds": max_seconds}
     if train_sequences_per_scene is not None:
