@@ -23,7 +23,7 @@ RANKS = [
     ("body",),
     ("motion",),
     ("scene",),
-    ("configs", "experiments", "workdir", "model_configs"),
+    ("configs", "experiments", "workdir"),
     ("encoders",),
     ("dataset", "folder_safety"),  # folder_safety knows the dataset's files to decide what may be replaced
     ("viz",),
@@ -31,6 +31,7 @@ RANKS = [
     ("features",),
     ("models",),
     ("train",),
+    ("model_configs",),
     ("generate",),
     ("evaluate",),
     ("pipeline",),
