@@ -89,20 +89,19 @@ def test_two_processes_of_scemos_train_match_one_and_restore_in_one(dataset, tmp
     assert one_proc[-1]["loss"] < one_proc[0]["loss"]  # it trained
 
     # (b) The two-process checkpoint (one data-stream file per process) restores in this one
-    # process with plain orbax, given a one-device target (as every reader of a trained model
-    # gives one), and holds the parameters the one-process run ended with.
+    # process through the reader every later stage uses, and holds the parameters the one-process
+    # run ended with.
     import jax
-    import orbax.checkpoint as ocp
+
+    from scemos_jax.train.checkpoint import restore_model
 
     step_dir = multi / "checkpoints" / str(STEPS)
     assert sorted(p.name for p in (step_dir / "data").glob("process_*.json")) == [
         "process_0-of-2.json", "process_1-of-2.json"]
-    checkpointer = ocp.StandardCheckpointer()
-    one_state = checkpointer.restore(single / "checkpoints" / str(STEPS) / "state")
-    two_state = checkpointer.restore(step_dir / "state", jax.tree.map(ocp.utils.to_shape_dtype_struct, one_state))
-    assert int(two_state["step"]) == STEPS
-    two_leaves = jax.tree_util.tree_leaves_with_path(two_state["params"])
-    one_leaves = dict(jax.tree_util.tree_leaves_with_path(one_state["params"]))
+    _, two_vars = restore_model(multi, expected_task="vqvae")  # checks the state's digest too
+    _, one_vars = restore_model(single, expected_task="vqvae")
+    two_leaves = jax.tree_util.tree_leaves_with_path(two_vars["params"])
+    one_leaves = dict(jax.tree_util.tree_leaves_with_path(one_vars["params"]))
     assert len(two_leaves) == len(one_leaves) > 0
     for path, leaf in two_leaves:
         np.testing.assert_allclose(np.asarray(leaf), np.asarray(one_leaves[path]), rtol=1e-3, atol=1e-5,

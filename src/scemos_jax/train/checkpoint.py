@@ -243,14 +243,18 @@ def checkpoint_identity(train_workdir: str | pathlib.Path, which: str = "latest"
 
 
 def _abstract_state(config) -> TrainState:
-    """Shapes and dtypes of the train state `config` trains, without compiling or running the init."""
+    """Shapes and dtypes of the train state `config` trains, without compiling or running the init,
+    placed on this process's first device: a checkpoint saved across several processes (another
+    device topology) restores only onto an explicit sharding."""
     from scemos_jax.train.optim import make_optimizer
     from scemos_jax.train.tasks import get_task
 
     task = get_task(config)
     tx = make_optimizer(config.optimizer, int(config.total_steps))
     batch = {k: np.zeros((1,) + tuple(e[0]), np.dtype(e[1])) for k, e in task.batch_spec.items()}
-    return jax.eval_shape(lambda: create_state(task.init_variables(jax.random.PRNGKey(0), batch), tx, 0))
+    shapes = jax.eval_shape(lambda: create_state(task.init_variables(jax.random.PRNGKey(0), batch), tx, 0))
+    device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    return jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=device), shapes)
 
 
 def restore_model(train_workdir: str | pathlib.Path, *, expected_task: str | None = None,
