@@ -95,6 +95,7 @@ def get_config(arg=None):
     c.evaluate.teacher_forced = True  # the "teacher-forced GT tokens" row: the decoder and refiner's ceiling
     c.evaluate.shuffled_bev = True  # the "SceMoS, BEV shuffled across cases" row
     c.evaluate.without_refiner = True  # the "SceMoS without refiner" row (same samples, decoded root kept)
+    c.evaluate.oracle_goal = True  # the "SceMoS, oracle goal" row, for a planner with a goal input
     c.evaluate.voxel = 0.02  # metres: the penetration grid (TRUMANS ships 2 cm voxels)
 
     # Optional baselines: A1 = the scene-agnostic tokenizer (scene.repr = none) with its own

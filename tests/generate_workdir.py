@@ -22,11 +22,15 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 TEXT_DIM = 384  # MiniLM's width: the CLI's text encoder
 
 
-def tiny_configs(data_root: str = ""):
+GOAL_PLANNER = ("--config.model.goal_input=true", "--config.model.loss.goal_weight=1.0")  # goal input + head
+
+
+def tiny_configs(data_root: str = "", planner_overrides=()):
     """Tiny configs of the three models, agreeing on the codebook and the text width."""
     common = [f"--config.data.root={data_root}"] if data_root else []
     vq = load_config(str(ROOT / "experiments/vqvae.py:tiny"), common)
-    pl = load_config(str(ROOT / "experiments/planner.py:tiny"), common + [f"--config.encoders.text_dim={TEXT_DIM}"])
+    pl = load_config(str(ROOT / "experiments/planner.py:tiny"),
+                     common + [f"--config.encoders.text_dim={TEXT_DIM}", *planner_overrides])
     rf = load_config(str(ROOT / "experiments/refiner.py:tiny"), common)
     assert int(pl.model.codebook_size) == int(vq.model.codebook_size)
     return {"tokenizer": vq, "planner": pl, "refiner": rf}
@@ -60,9 +64,10 @@ def walking_stats():
     return compute_stats([features_from_joints(w, 10.0)[0] for w in walks])
 
 
-def write_tiny_workdir(path, data_root: str = "") -> pathlib.Path:
+def write_tiny_workdir(path, data_root: str = "", planner_overrides=()) -> pathlib.Path:
+    """planner_overrides: e.g. GOAL_PLANNER (a planner with a goal input and a goal head)."""
     root = pathlib.Path(path)
-    for i, (name, config) in enumerate(tiny_configs(data_root).items()):
+    for i, (name, config) in enumerate(tiny_configs(data_root, planner_overrides).items()):
         write_train_workdir(config, root / name, seed=i)
     save_stats(root / "stats.npz", walking_stats())
     return root

@@ -15,15 +15,16 @@ HELP = "generate a scene-aware motion from text (writes .npz, .bvh and .mp4)"
 MAX_OUT_FPS = 1000.0  # beyond this the resampled outputs only fill memory and disk
 
 
-def _start(text: str | None):
+def _point(text: str | None, flag: str = "--start"):
+    """World (x, z) metres from "X,Z", or None."""
     if text is None:
         return None
     try:
         x, z = (float(v) for v in text.split(","))
     except ValueError:
-        raise ScemosError(f"--start must look like X,Z (metres), got {text!r}") from None
+        raise ScemosError(f"{flag} must look like X,Z (metres), got {text!r}") from None
     if not (math.isfinite(x) and math.isfinite(z)):
-        raise ScemosError(f"--start must be finite, got {text!r}")
+        raise ScemosError(f"{flag} must be finite, got {text!r}")
     return [x, z]
 
 
@@ -46,6 +47,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--temperature", type=float, default=None, help="sampling temperature (0: greedy)")
     parser.add_argument("--top-k", type=int, default=None, help="sample among the k most likely tokens (0: all)")
     parser.add_argument("--bev-every", type=int, default=None, help="tokens between BEV re-captures (default: a window)")
+    parser.add_argument("--goal", default=None, metavar="X,Z",
+                        help="where to go, world metres, for a planner with a goal input (default: its goal head's "
+                             "estimate from the BEV and the text)")
     parser.add_argument("--no-video", action="store_true", help="skip the MP4")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
@@ -120,7 +124,8 @@ def run(args) -> int:
     scene, scene_id = _scene(args, models)
     _check_out(args, models, scene_id)  # before the generation, not after it
     check_writable(args.out)  # not after the whole generation
-    start = _start(args.start)
+    start = _point(args.start)
+    goal = _point(args.goal, "--goal")
     if start is not None:  # a body must fit there: not outside the room, in a wall or in the sofa
         from scemos_jax.generate.start import place_start
 
@@ -130,7 +135,8 @@ def run(args) -> int:
     yaw = None if args.yaw is None else math.radians(args.yaw)
     [motion] = generate(models, [scene], [args.text], None if start is None else [start],
                         None if yaw is None else [yaw], frames=args.frames, cfg_scale=args.cfg_scale, seed=args.seed,
-                        temperature=args.temperature, top_k=args.top_k, bev_every=args.bev_every, progress=True)
+                        temperature=args.temperature, top_k=args.top_k, bev_every=args.bev_every,
+                        goal_targets=None if goal is None else [goal], progress=True)
     motion.scene_id = scene_id
     name = f"{scene_id}_seed{args.seed}"
     written = write_outputs(motion, args.out, name, out_fps=args.out_fps, scene=scene, video=not args.no_video)

@@ -81,3 +81,23 @@ def paired(a: list[list[dict]], b: list[list[dict]], strata: list[str], seed: in
         out[name] = {m: intervals.paired_interval(*_per_case(a, m, keep), *_per_case(b, m, keep), seed=seed)
                      for m in RATIO_METRICS}
     return out
+
+
+def goal_head_strata(head_xz, true_xz, chance_xz, strata: list[str], seed: int) -> dict:
+    """{stratum: {"head_m", "chance_m", "head_minus_chance_m": {value, low, high, cases}}}: metres
+    between the goal head's world estimate at a case's first capture (head_xz (n, 2)) and the true
+    end (true_xz (n, 2)), against always guessing the train split's mean goal (chance_xz (n, 2),
+    each in world at the case's start; None: not measured), paired by case."""
+    true_xz = np.asarray(true_xz, np.float64)
+    head = np.linalg.norm(np.asarray(head_xz, np.float64) - true_xz, axis=1)
+    chance = None if chance_xz is None else np.linalg.norm(np.asarray(chance_xz, np.float64) - true_xz, axis=1)
+    ones = np.ones(len(head))
+    out = {}
+    for name in STRATA:
+        k = np.array([i for i, s in enumerate(strata) if s == name], np.int64)
+        cell = {"head_m": intervals.ratio_interval(head[k], ones[k], seed=seed)}
+        if chance is not None:
+            cell["chance_m"] = intervals.ratio_interval(chance[k], ones[k], seed=seed)
+            cell["head_minus_chance_m"] = intervals.paired_interval(head[k], ones[k], chance[k], ones[k], seed=seed)
+        out[name] = cell
+    return out

@@ -1,5 +1,5 @@
 """Per-case inputs of the scene metrics: the target's affordance area, its surface height, its mesh,
-and the case's stratum (navigation, at target, in place)."""
+the case's stratum (navigation, at target, in place) and where its annotation ends."""
 
 from __future__ import annotations
 
@@ -56,6 +56,14 @@ def on_target_spec(scene, case: dict) -> dict | None:
     return {"action": case["action"], "height": float(aff["height"]), "center": list(aff["center"]),
             "size": list(aff["size"]), "yaw": float(aff.get("yaw", 0.0)),
             "object": object_mesh(scene.raw, int(case["target"]))}
+
+
+def annotation_end(ds, case: dict) -> list[float]:
+    """[x, z] metres: the ground-truth root at the last frame of the case's annotation (the true end of
+    what the text asks for: the oracle row's goal and what the goal head is scored against)."""
+    joints = ds.sequence(case["sequence"]).joints
+    last = min(int(case["capture"][1]), len(joints)) - 1
+    return [float(joints[last, 0, 0]), float(joints[last, 0, 2])]
 
 
 def stratum(scene, case: dict) -> tuple[str, float | None]:

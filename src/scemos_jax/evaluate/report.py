@@ -1,5 +1,5 @@
 """Write the evaluation report: report.json (every number) and report.md (the tables: Table 1, the
-strata with their 95 % intervals, the paired difference, Table 2)."""
+strata with their 95 % intervals, the paired differences, the goal head's error, Table 2)."""
 
 from __future__ import annotations
 
@@ -68,6 +68,20 @@ def _strata(report: dict) -> list[str]:
     return lines + [""]
 
 
+def _goal_head(report: dict) -> list[str]:
+    if not report.get("goal_head"):
+        return []
+    lines = ["## Goal head at the first capture", "",
+             "Metres between the goal head's world estimate (from the case's first BEV and text, before any "
+             "token) and the true end of the annotation, against chance (the train split's mean goal placed at "
+             "the start); value [95 % bootstrap interval].", "",
+             "| stratum | cases | head m ↓ | chance m | head − chance m ↓ |", "|---|---|---|---|---|"]
+    for name, cell in report["goal_head"].items():
+        cells = [_interval(cell.get(k, {})) for k in ("head_m", "chance_m", "head_minus_chance_m")]
+        lines.append(f"| {name} | {cell['head_m'].get('cases', 0)} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def markdown(report: dict) -> str:
     enc = report["encoders"]
     lines = ["# Evaluation report", "",
@@ -87,6 +101,7 @@ def markdown(report: dict) -> str:
         lines += ["", "R-precision in pools of 32 cases (each case's first instruction); MultiModality over the "
                   "paired seeds of a case ('–' with one seed).", ""]
     lines += _strata(report)
+    lines += _goal_head(report)
     lines += ["## Table 2: tokenizer reconstruction (test split)", ""]
     lines += _table(report["table2"], TABLE2)
     if report.get("notes"):

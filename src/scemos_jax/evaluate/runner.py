@@ -4,8 +4,10 @@ Rows of Table 1: "SceMoS" (W's models, scene read online from the generated moti
 without refiner" (the same samples with the decoded root velocities kept), "ground truth" (the
 test motion of each case: the reference row), "teacher-forced GT tokens" (the decoder and refiner
 fed the tokenizer's codes of the test motion: their ceiling on the same cases), "A1" (the
-scene-agnostic baseline, when W/baselines/a1 is trained) and "SceMoS, BEV shuffled" (each case
-planned with another case's BEV). The sampled rows run `evaluate.seeds` times (paired seeds);
+scene-agnostic baseline, when W/baselines/a1 is trained), "SceMoS, BEV shuffled" (each case
+planned with another case's BEV) and, for a planner with a goal input, "SceMoS, oracle goal" (the
+same planner told the true end of the case's annotation instead of its goal head's estimate;
+`goal_head` reports that head's error at the first capture against chance). The sampled rows run `evaluate.seeds` times (paired seeds);
 Table 1 holds the first, the strata (navigation, at target, in place) all of them, with bootstrap
 intervals and the paired difference SceMoS − shuffled BEV. Table 2: reconstruction of each
 trained tokenizer.
@@ -21,7 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from scemos_jax.evaluate import case_scores, metrics, text_motion
-from scemos_jax.evaluate.cases import contact_spec, goal_spec, on_target_spec
+from scemos_jax.evaluate.cases import annotation_end, contact_spec, goal_spec, on_target_spec
 from scemos_jax.evaluate.manifest import manifest_for
 from scemos_jax.evaluate.report import write_report
 from scemos_jax import workdir as layout
@@ -30,6 +32,7 @@ from scemos_jax.scene.mitsuba_variant import select_variant
 TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reach", "on_target",
                   "penetration_mean_cm", "penetration_max_cm", "collision_share")
 SCEMOS, SHUFFLED, TEACHER = "SceMoS", "SceMoS, BEV shuffled", "teacher-forced GT tokens"
+ORACLE = "SceMoS, oracle goal"
 
 
 class SceneCache:
@@ -92,11 +95,14 @@ def teacher_cases(ds, cases: list, store, fps: float, frames_per_token: int) -> 
 
 
 def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=None,
-                   unrefined: list | None = None, teacher: list | None = None) -> list[np.ndarray]:
+                   unrefined: list | None = None, teacher: list | None = None, goals: list | None = None,
+                   first_goals: list | None = None) -> list[np.ndarray]:
     """Generated world joints (T, 22, 3) per case, in batches of gen_cfg.batch; a batch's sampling
     seed is the seed of its first case, its frame budget the longest case's. `unrefined`, when a
     list, receives the same motions before the refiner replaced their root velocities; `teacher`,
-    per case the tokens to decode instead of the planner's samples (teacher_cases)."""
+    per case the tokens to decode instead of the planner's samples (teacher_cases); `goals`, per
+    case the world (x, z) goal of a goal-input planner (the oracle row); `first_goals`, when a list,
+    receives the world (x, z) goal each motion was given at its first capture."""
     from scemos_jax.generate import generate
 
     batch = max(1, int(gen_cfg.get("batch", 8)))
@@ -116,7 +122,11 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
             rows = teacher[b0:b0 + batch]
             n = max(len(t) for t in rows)
             kwargs["teacher_tokens"] = np.stack([np.pad(t, (0, n - len(t)), mode="edge") for t in rows])
+        if goals is not None:
+            kwargs["goal_targets"] = np.asarray(goals[b0:b0 + batch], np.float64)
         motions = generate(models, scenes, [c["instructions"] for c in group], **kwargs)
+        if first_goals is not None:
+            first_goals += [np.asarray(m.goals[0], np.float64) for m in motions]
         out += [np.asarray(m.joints, np.float64)[:c["frames"]] for m, c in zip(motions, group)]
         if unrefined is not None:
             unrefined += [np.asarray(m.unrefined_joints, np.float64)[:c["frames"]] for m, c in zip(motions, group)]
@@ -159,6 +169,24 @@ def score_row(motions: list, scores: list, reference_emb, embedder, fps: float, 
 def seeded(cases: list, k: int) -> list:
     """The cases of paired seed k: seed k of case i is its manifest seed + k · (number of cases)."""
     return [dict(c, seed=int(c["seed"]) + k * len(cases)) for c in cases] if k else cases
+
+
+def goal_chance(workdir: pathlib.Path, cases: list, notes: list) -> np.ndarray | None:
+    """(n, 2) world (x, z): the train split's mean goal (train.task_planner.train_goal_mean, body
+    frame) placed at each case's start, the goal head's chance level; None (and a note) where the
+    planner's training data cannot be read."""
+    from scemos_jax import configs
+    from scemos_jax.errors import ScemosError
+    from scemos_jax.generate.goals import world_from_body
+    from scemos_jax.train.task_planner import train_goal_mean
+
+    try:
+        mean = train_goal_mean(configs.config_from_workdir(workdir / layout.PLANNER))
+    except ScemosError as exc:
+        notes.append(f"goal head chance level not measured: {exc}")
+        return None
+    poses = np.array([[*c["start"], c["yaw"]] for c in cases], np.float64)
+    return world_from_body(poses, np.broadcast_to(mean[:2], (len(cases), 2)))
 
 
 def git_commit() -> str | None:
@@ -209,10 +237,12 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
     # The evaluator embeds a motion's first window, which the case's first instruction describes.
     text_emb = embedder.embed_texts([c["instructions"][0] for c in cases], models.text_encoder)
     add_row("ground truth", [gt], self_reference=True)
-    sampled, unrefined = [], []
-    for run in runs:
+    goal_input = bool(models.planner.goal_input)
+    sampled, unrefined, head_goals = [], [], [] if goal_input else None
+    for k, run in enumerate(runs):
         unrefined.append([])
-        sampled.append(generate_cases(models, ds, run, config.generate, progress, unrefined=unrefined[-1]))
+        sampled.append(generate_cases(models, ds, run, config.generate, progress, unrefined=unrefined[-1],
+                                      first_goals=head_goals if k == 0 else None))
     add_row(SCEMOS, sampled)
     if bool(ev.get("without_refiner", True)) and models.refiner is not None:
         # The same samples with the decoded root kept: what the refiner changes, and nothing else.
@@ -232,19 +262,25 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
         perm = np.roll(np.arange(len(cases)), 1) if len(cases) > 1 and (perm == np.arange(len(cases))).any() else perm
         bev = [cases[int(j)]["scene"] for j in perm]
         add_row(SHUFFLED, [generate_cases(models, ds, run, config.generate, progress, bev_scenes=bev) for run in runs])
+    ends = [annotation_end(ds, c) for c in cases] if goal_input else None
+    if goal_input and bool(ev.get("oracle_goal", True)):
+        add_row(ORACLE, [generate_cases(models, ds, run, config.generate, progress, goals=ends) for run in runs])
     a1 = layout.baseline_dir(w)
     if (a1 / layout.PLANNER / "checkpoints").is_dir():
         a1_models = load_models(a1)
         add_row("A1 (scene-agnostic tokenizer)",
                 [generate_cases(a1_models, ds, run, config.generate, progress) for run in runs])
-    notes.append("oracle-goal planner row not run: the evaluation does not yet generate with a goal condition")
     counts = manifest["counts"]
     if counts["target_kept"] < counts["target"]:
         notes.append(f"evaluate.max_cases={ev.max_cases} left out {counts['target'] - counts['target_kept']} of "
                      f"{counts['target']} navigation / at-target cases")
     strata = [c["stratum"] for c in cases]
-    paired = ({f"{SCEMOS} − {SHUFFLED}": case_scores.paired(per_case[SCEMOS], per_case[SHUFFLED], strata, int(ev.seed))}
-              if SHUFFLED in per_case else {})
+    paired = {f"{a} − {b}": case_scores.paired(per_case[a], per_case[b], strata, int(ev.seed))
+              for a, b in ((SCEMOS, SHUFFLED), (ORACLE, SCEMOS)) if a in per_case and b in per_case}
+    goal_head = {}
+    if goal_input:  # the first capture's estimate is made before any token is sampled: the same every seed
+        chance = goal_chance(w, cases, notes)
+        goal_head = case_scores.goal_head_strata(head_goals, ends, chance, strata, int(ev.seed))
 
     table2 = {}
     tok_cfg = blocks.model_config(config, "tokenizer", w)
@@ -267,7 +303,7 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
         "manifest": {"version": manifest["version"], "hash": manifest["hash"], "num_cases": len(cases),
                      "counts": counts},
         "fps": fps, "table1": rows, "strata": case_scores.stratified(per_case, strata, int(ev.seed)),
-        "paired": paired, "table2": table2, "notes": notes,
+        "paired": paired, "goal_head": goal_head, "table2": table2, "notes": notes,
     }
     write_report(report, pathlib.Path(out) if out else w / layout.REPORT_JSON)
     return report

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from scemos_jax.errors import ScemosError
+from scemos_jax.generate.goals import check_targets
 from scemos_jax.generate.loop import RecursiveLoop, static_key
 from scemos_jax.generate.sampling import Sampling
 from scemos_jax.generate.sensing import BatchHeightMaps, BevRenderers
@@ -38,7 +39,9 @@ class GeneratedMotion:
     unrefined_joints: the same before the refiner replaced the root velocities; features: (T, 263)
     SI-unit features of `joints`; tokens: (n,) codes; heightmaps: (n, g, g) the decoder's input per
     token, sampled at map_poses (n, 3) (x, z, yaw); spans: (start, end) frames of each text;
-    start: (x, z) metres, yaw radians; timing: seconds (shared by the batch it was made in)."""
+    start: (x, z) metres, yaw radians; timing: seconds (shared by the batch it was made in);
+    goals: (c, 2) world (x, z) metres of the goal a goal-input planner was given at each of its c
+    BEV captures, goal_frames: (c,) the model frame each capture began at (both empty otherwise)."""
 
     joints: np.ndarray
     fps: float
@@ -54,6 +57,8 @@ class GeneratedMotion:
     spans: list
     start: np.ndarray
     yaw: float
+    goals: np.ndarray
+    goal_frames: np.ndarray
 
 
 _LOOPS: dict = {}  # compiled loops, so repeated calls with the same shapes never recompile
@@ -138,7 +143,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
              top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
              stop_at_end: bool = True, refine: bool = True, scene_source: str = "generated",
              ground_truth_poses: Any = None, teacher_tokens: Any = None, no_cache: bool = False,
-             no_stream: bool = False, bev_scenes: Sequence[Any] | None = None,
+             no_stream: bool = False, bev_scenes: Sequence[Any] | None = None, goal_targets: Any = None,
              progress: bool = False) -> list[GeneratedMotion]:
     """Generate one motion per scene (B = len(scenes)) in one batched loop.
 
@@ -151,7 +156,10 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     teacher_tokens (B, n) replaces the planner's samples; refine=False keeps the decoded root;
     bev_scenes (B scenes) renders motion b's BEVs from bev_scenes[b] instead of its own scene, aimed
     at motion b's own (current) root, while its height maps still come from scenes[b] (the
-    "SceMoS, BEV shuffled" row of the evaluation). For timing comparisons only: no_cache re-runs
+    "SceMoS, BEV shuffled" row of the evaluation); goal_targets (B, 2) world (x, z) metres: the
+    goal a goal-input planner (model.goal_input) is given at every BEV capture, in the body frame
+    of the pose there, instead of its goal head's estimate (the "SceMoS, oracle goal" row;
+    generate/goals.py). For timing comparisons only: no_cache re-runs
     the planner's prefix per token, no_stream decodes the whole window per token (same results).
     """
     t_all = time.perf_counter()
@@ -166,6 +174,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     if int(frames) < 1:
         raise ScemosError(f"frames must be positive, got {frames}")
     instr = _instructions(texts, b)
+    targets = check_targets(models.planner, goal_targets, b)
     s = models.sampling
     sampling = Sampling(temperature=float(s.get("temperature", 1.0) if temperature is None else temperature),
                         top_k=int(s.get("top_k", 0) if top_k is None else top_k),
@@ -214,7 +223,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
                           sampling=sampling, stop_at_end=stop_at_end,
                           map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),
                           forced_tokens=None if teacher_tokens is None else np.asarray(teacher_tokens, np.int32),
-                          progress=progress)
+                          goal_targets=targets, progress=progress)
     finally:
         if heights is not None:
             heights.close()
@@ -235,6 +244,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
             joints=np.asarray(joints, np.float32), fps=float(models.fps), scene_id=scene_id_of(scenes[i]),
             texts=list(instr[i]), seed=int(seed), timing=timing, unrefined_joints=np.asarray(raw, np.float32),
             features=np.asarray(refined[i], np.float32), tokens=result.tokens[i], heightmaps=result.maps[i],
-            map_poses=result.map_poses[i], spans=result.spans[i], start=start_xz[i].copy(), yaw=float(start_yaw[i])))
+            map_poses=result.map_poses[i], spans=result.spans[i], start=start_xz[i].copy(), yaw=float(start_yaw[i]),
+            goals=result.goals[i], goal_frames=result.goal_tokens[i] * fpt))
     timing["total_s"] = time.perf_counter() - t_all
     return out

@@ -23,6 +23,11 @@ Per instruction k and per chunk of at most `bev_every` tokens (the planner confi
   starts at step 1 with its own text and the tokens so far as context.
 After the loop the refiner's root velocities replace the decoded ones (`api.py`).
 
+A goal-input planner (model.goal_input) also gets, at every BEV capture, a goal in the body frame
+of the current pose (generate/goals.py): its goal head's reading of that capture's BEV and text, or
+the world target of `goal_targets` (B, 2) (the oracle row); the conditional rows carry it, the
+unconditional rows drop it with the BEV. Each capture's goal is recorded in world (x, z).
+
 Evaluation ablations only: `map_poses` (B, N, 3) samples token t's map at given (x, z, yaw) poses
 (ground-truth geometry) instead of the generated root; `forced_tokens` (B, N) replaces the planner's
 samples (teacher forcing). Shapes under jit are fixed per (batch, models), so no token recompiles.
@@ -42,7 +47,7 @@ import numpy as np
 from tqdm import tqdm
 
 from scemos_jax.errors import ScemosError
-from scemos_jax.generate import decoder_steps, planner_steps
+from scemos_jax.generate import decoder_steps, goals, planner_steps
 from scemos_jax.generate.sampling import Sampling, mask_end, sample_tokens
 from scemos_jax.models.planner import special_ids
 from scemos_jax.motion.layout import FEATURE_DIM
@@ -54,7 +59,9 @@ from scemos_jax.motion.trajectory import decode_host
 class LoopResult:
     """Per motion b: features[b] (4·n_b, 263) normalised, tokens[b] (n_b,), maps[b] (n_b, g, g) the
     decoder's height maps, map_poses[b] (n_b, 3) (x, z, yaw) where each was sampled, spans[b] the
-    (start, end) model frames of each instruction; timing in seconds."""
+    (start, end) model frames of each instruction; timing in seconds; goals[b] (c_b, 2) world (x, z)
+    of the goal given at each of its BEV captures and goal_tokens[b] (c_b,) the token each capture
+    began at (empty without a goal input)."""
 
     features: list
     tokens: list
@@ -62,6 +69,8 @@ class LoopResult:
     map_poses: list
     spans: list
     timing: dict
+    goals: list
+    goal_tokens: list
 
 
 def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -124,11 +133,14 @@ class RecursiveLoop:
         self.planner_params, self.vqvae_vars = jax.device_put((models.planner_params, models.vqvae_vars))
         gen_planner, self.gen_params = planner_steps.generation_planner(planner, self.planner_params, self.seq_len)
         self._bev = jax.jit(lambda p, v: planner_steps.bev_features(planner, p, v))
+        self.goal_input = bool(planner.goal_input)
+        if planner.predict_goal:  # the goal head reads the BEV as the planner takes it (images or features)
+            self._locate = jax.jit(lambda p, t, m, v: planner.apply({"params": p}, t, m, v, method="locate"))
         if self.no_cache:
-            start = lambda p, t, m, v: planner_steps.full_start(gen_planner, t, m, v, guided, self.seq_len)  # noqa: E731
+            start = lambda p, t, m, v, g: planner_steps.full_start(gen_planner, t, m, v, guided, self.seq_len, g)  # noqa: E731
             feed = lambda p, s, tok, sc: planner_steps.full_feed(gen_planner, p, s, tok, sc, guided)  # noqa: E731
         else:
-            start = lambda p, t, m, v: {"cache": planner_steps.prefix_cache(gen_planner, p, t, m, v, False)}  # noqa: E731
+            start = lambda p, t, m, v, g: {"cache": planner_steps.prefix_cache(gen_planner, p, t, m, v, False, g)}  # noqa: E731
             feed = lambda p, s, tok, sc: planner_steps.cached_feed(gen_planner, p, s, tok, sc, guided)  # noqa: E731
             self._null = jax.jit(lambda p, t, m, v: planner_steps.null_cache(gen_planner, p, t, m, v))
             self._join = jax.jit(planner_steps.join_branches)
@@ -156,10 +168,10 @@ class RecursiveLoop:
         """The decoder's step, finished on the calling (pool) thread so that it overlaps the planner's."""
         return jax.block_until_ready(self._decode(self.vqvae_vars, dec, token, new_map, emit))
 
-    def _prefix(self, text: np.ndarray, text_mask: np.ndarray, feats: jax.Array) -> dict:
-        """The planner state after [text | BEV]: conditional rows, then the shared unconditional ones."""
+    def _prefix(self, text: np.ndarray, text_mask: np.ndarray, feats: jax.Array, goal: np.ndarray | None) -> dict:
+        """The planner state after [text | BEV (| goal)]: conditional rows, then the shared unconditional ones."""
         text, text_mask = planner_steps.trim_text(text, text_mask)
-        state = self._start(self.gen_params, text, text_mask, feats)
+        state = self._start(self.gen_params, text, text_mask, feats, goal)
         if self.no_cache or not self.sampling.guided:
             return state
         shape = (text.shape, feats.shape)
@@ -173,11 +185,12 @@ class RecursiveLoop:
             starts: np.ndarray, yaws: np.ndarray, n_tokens: int, seed: int, sampling: Sampling,
             stop_at_end: bool = True,
             map_poses: np.ndarray | None = None, forced_tokens: np.ndarray | None = None,
-            progress: bool = False) -> LoopResult:
+            goal_targets: np.ndarray | None = None, progress: bool = False) -> LoopResult:
         """texts: K instructions of B strings each, already encoded: list of (features (B, Lt, D),
         mask (B, Lt)); heights: `.sample(xz (B,2), yaw (B,)) -> (B, g, g)`; render_bev(b, xz, yaw) ->
         uint8 image; encode_bev: images (B, S, S, 3) -> (B, 49, D) or None (the planner's own CNN);
-        starts (B, 2) metres, yaws (B,) radians; n_tokens: the token budget per motion."""
+        starts (B, 2) metres, yaws (B,) radians; n_tokens: the token budget per motion; goal_targets:
+        (B, 2) world (x, z) goals for a goal-input planner (None: its goal head's estimates)."""
         m, b, g = self.m, self.batch, int(self.m.grid)
         k_instr = len(texts)
         if k_instr == 0:
@@ -202,6 +215,7 @@ class RecursiveLoop:
         seen_maps = [[] for _ in range(b)]
         seen_poses = [[] for _ in range(b)]
         spans = [[] for _ in range(b)]
+        seen_goals, goal_tokens = [[] for _ in range(b)], [[] for _ in range(b)]
         used = np.zeros(b, np.int64)
         no_force = np.zeros(b, bool)
         step_index = 0
@@ -219,7 +233,15 @@ class RecursiveLoop:
                 images = np.stack([render_bev(i, pose[i, :2], pose[i, 2]) for i in range(b)])
                 t1 = time.perf_counter()
                 bev = encode_bev(images) if encode_bev is not None else images
-                pstate = self._prefix(text, text_mask, self._bev(self.planner_params, bev))
+                goal = None
+                if self.goal_input:  # in the frame of the pose this BEV was captured at (closed loop)
+                    estimate = (None if goal_targets is not None else
+                                np.asarray(self._locate(self.planner_params, text, text_mask, bev))[:, :2])
+                    goal, world = goals.capture_goal(pose, goal_targets, estimate)
+                    for i in np.flatnonzero(active):
+                        seen_goals[i].append(world[i])
+                        goal_tokens[i].append(int(used[i]))
+                pstate = self._prefix(text, text_mask, self._bev(self.planner_params, bev), goal)
                 n_ctx = min(self.context, min(len(h) for h in history))
                 head = (np.array([h[-n_ctx:] for h in history], np.int32) if n_ctx
                         else np.full((b, 1), self.ids["bos"], np.int32))
@@ -276,4 +298,6 @@ class RecursiveLoop:
         feature_list = [np.concatenate(f, axis=0) if f else np.zeros((0, FEATURE_DIM)) for f in feats]
         return LoopResult(feature_list, [np.asarray(h, np.int32) for h in history],
                           [np.asarray(x, np.float32).reshape(-1, g, g) for x in seen_maps],
-                          [np.asarray(x, np.float64).reshape(-1, 3) for x in seen_poses], spans, timing)
+                          [np.asarray(x, np.float64).reshape(-1, 3) for x in seen_poses], spans, timing,
+                          [np.asarray(x, np.float64).reshape(-1, 2) for x in seen_goals],
+                          [np.asarray(x, np.int64) for x in goal_tokens])

@@ -2,7 +2,9 @@
 
 npz keys: joints (T, 22, 3) float32 metres at `fps`; fps; scene; text (the instructions joined by
 " | "); texts (K,) str; seed; spans (K, 2) output frames of each instruction; start (2,); yaw;
-bvh_fit_error_mm (mean, max) of the BVH's fixed-bone fit against these joints.
+bvh_fit_error_mm (mean, max) of the BVH's fixed-bone fit against these joints; goals (c, 2) world
+(x, z) metres of the goal a goal-input planner was given at each BEV capture and goal_frames (c,)
+the output frame each capture began at (both empty for a planner without a goal input).
 """
 
 from __future__ import annotations
@@ -35,13 +37,15 @@ def write_outputs(motion: Any, out_dir: str, name: str, *, out_fps: float = 30.0
     joints = np.asarray(resample(np.asarray(motion.joints, np.float64), motion.fps, out_fps), np.float32)
     ratio = out_fps / motion.fps
     spans = np.asarray([(round(a * ratio), min(round(b * ratio), len(joints))) for a, b in motion.spans], np.int64)
+    goal_frames = np.asarray([round(f * ratio) for f in motion.goal_frames], np.int64)
     paths = {k: os.path.join(out_dir, f"{name}.{k}") for k in ("npz", "bvh", "mp4")}
     fit = write_bvh(paths["bvh"], joints, out_fps)
     atomic_save_npz(paths["npz"], {
         "joints": joints, "fps": np.float64(out_fps), "scene": np.str_(motion.scene_id),
         "text": np.str_(" | ".join(motion.texts)), "texts": np.asarray(motion.texts, dtype=np.str_),
         "seed": np.int64(motion.seed), "spans": spans, "start": np.asarray(motion.start, np.float64),
-        "yaw": np.float64(motion.yaw), "bvh_fit_error_mm": np.asarray([fit.error_mm["mean"], fit.error_mm["max"]])})
+        "yaw": np.float64(motion.yaw), "bvh_fit_error_mm": np.asarray([fit.error_mm["mean"], fit.error_mm["max"]]),
+        "goals": np.asarray(motion.goals, np.float64).reshape(-1, 2), "goal_frames": goal_frames})
     if video:
         from scemos_jax.viz.preview import render_motion_video
 

@@ -13,8 +13,11 @@ Exact savings, none of which changes what the planner computes:
   uses (`pos_embed[:length]`), so the cache and every step's attention are that much shorter;
 - `trim_text`: text positions after the batch's last valid one are dropped (they are masked keys,
   whose softmax weight is exactly 0), to a power-of-two length so compiled shapes stay few;
-- the unconditional prefix drops text and BEV, so it is the same for every chunk: `null_cache`
-  computes it once per shape and `join_branches` stacks it under each chunk's conditional rows.
+- the unconditional prefix drops text and BEV (and the goal with it), so it is the same for every
+  chunk: `null_cache` computes it once per shape and `join_branches` stacks it under each chunk's
+  conditional rows.
+The prefix and each step are the planner's own `init_cache` / `decode_step` (models/planner.py).
+`goal_xz` (B, 2) body-frame metres is the goal of a goal-input planner (generate/goals.py), else None.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import numpy as np
 
 from scemos_jax.encoders.text import pad_bucket
 from scemos_jax.generate.sampling import combine_branches
-from scemos_jax.models.planner import MotionPlanner
+from scemos_jax.models.planner import MotionPlanner, decode_step, init_cache
 
 
 def generation_planner(planner: MotionPlanner, params: Any, length: int) -> tuple[MotionPlanner, Any]:
@@ -51,18 +54,17 @@ def trim_text(text: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return text[:, :keep], mask[:, :keep]
 
 
-def prefix_cache(planner: MotionPlanner, params: Any, text, text_mask, feats, drop: bool) -> Any:
+def prefix_cache(planner: MotionPlanner, params: Any, text, text_mask, feats, drop: bool, goal_xz=None) -> Any:
     """The cache after the condition prefix of B rows, all conditional (drop False) or all dropped."""
     flags = jnp.full((text.shape[0],), drop)
-    _, state = planner.apply({"params": params}, text, text_mask, feats, flags, flags,
-                             method=MotionPlanner.init_cache, mutable=["cache"])
-    return state["cache"]
+    return init_cache(planner, params, text, text_mask, feats, flags, flags, goal_xz)
 
 
 def null_cache(planner: MotionPlanner, params: Any, text, text_mask, feats) -> Any:
-    """The unconditional prefix (inputs only give the shapes: both conditions are dropped)."""
+    """The unconditional prefix (inputs only give the shapes: both conditions, and the goal, are dropped)."""
+    goal = jnp.zeros((text.shape[0], 2), jnp.float32) if planner.goal_input else None
     return prefix_cache(planner, params, jnp.zeros_like(text), jnp.zeros_like(text_mask), jnp.zeros_like(feats),
-                        True)
+                        True, goal)
 
 
 def join_branches(cond: Any, uncond: Any) -> dict:
@@ -75,27 +77,27 @@ def cached_feed(planner: MotionPlanner, params: Any, state: dict, token, scale, 
     """Feed token (B,) -> (guided logits (B, K+1), new state)."""
     b = token.shape[0]
     tokens = jnp.concatenate([token, token]) if guided else token
-    logits, new = planner.apply({"params": params, "cache": state["cache"]}, tokens,
-                                method=MotionPlanner.decode_step, mutable=["cache"])
-    return combine_branches(logits, b, scale, guided), {"cache": new["cache"]}
+    logits, cache = decode_step(planner, params, tokens, state["cache"])
+    return combine_branches(logits, b, scale, guided), {"cache": cache}
 
 
-def branch_inputs(text, text_mask, feats, guided: bool):
-    """Duplicate the conditions for guidance: -> (text, mask, feats, drop_text, drop_bev), 2B rows if guided."""
+def branch_inputs(text, text_mask, feats, guided: bool, goal_xz=None):
+    """Duplicate the conditions for guidance: -> (text, mask, feats, drop_text, drop_bev, goal_xz), 2B
+    rows if guided (the unconditional rows' goal is dropped with their BEV)."""
     b = text.shape[0]
     if not guided:
         none = jnp.zeros((b,), bool)
-        return text, text_mask, feats, none, none
+        return text, text_mask, feats, none, none, goal_xz
     drop = jnp.concatenate([jnp.zeros((b,), bool), jnp.ones((b,), bool)])
-    twice = lambda a: jnp.concatenate([a, a], axis=0)  # noqa: E731
-    return twice(text), twice(text_mask), twice(feats), drop, drop
+    twice = lambda a: None if a is None else jnp.concatenate([a, a], axis=0)  # noqa: E731
+    return twice(text), twice(text_mask), twice(feats), drop, drop, twice(goal_xz)
 
 
-def full_start(planner: MotionPlanner, text, text_mask, feats, guided: bool, length: int) -> dict:
+def full_start(planner: MotionPlanner, text, text_mask, feats, guided: bool, length: int, goal_xz=None) -> dict:
     """No-cache state: the conditions and a PAD-filled token buffer (rows, length)."""
-    t, m, v, dt, db = branch_inputs(text, text_mask, feats, guided)
+    t, m, v, dt, db, g = branch_inputs(text, text_mask, feats, guided, goal_xz)
     pad = planner.codebook_size + 1
-    return {"text": t, "mask": m, "bev": v, "drop_text": dt, "drop_bev": db,
+    return {"text": t, "mask": m, "bev": v, "drop_text": dt, "drop_bev": db, "goal": g,
             "tokens": jnp.full((t.shape[0], length), pad, jnp.int32), "n": jnp.zeros((), jnp.int32)}
 
 
@@ -105,6 +107,6 @@ def full_feed(planner: MotionPlanner, params: Any, state: dict, token, scale, gu
     tokens = jnp.concatenate([token, token]) if guided else token
     buf = jax.lax.dynamic_update_slice_in_dim(state["tokens"], tokens[:, None], state["n"], axis=1)
     logits = planner.apply({"params": params}, buf, state["text"], state["mask"], state["bev"],
-                           state["drop_text"], state["drop_bev"])
+                           state["drop_text"], state["drop_bev"], goal_xz=state["goal"])
     last = jax.lax.dynamic_index_in_dim(logits, state["n"], axis=1, keepdims=False)
     return combine_branches(last, b, scale, guided), {**state, "tokens": buf, "n": state["n"] + 1}

@@ -28,7 +28,9 @@ def make_task(config) -> Task:
 
     def init_variables(rng, batch):
         bev = batch["bev_image"] if model.bev_encoder == "cnn" else batch["bev"]
-        return model.init(init_rngs(rng), batch["tokens"], batch["text"], batch["text_mask"], bev, train=False)
+        goal_xz = batch["goal"][:, :2] if model.goal_input else None  # the goal token's parameters
+        return model.init(init_rngs(rng), batch["tokens"], batch["text"], batch["text_mask"], bev, train=False,
+                          goal_xz=goal_xz)
 
     def loss_fn(variables, batch, rng):
         value, metrics = loss(model, variables, batch, rng, True)
