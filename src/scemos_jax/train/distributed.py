@@ -103,10 +103,12 @@ def initialize(args, environ: Mapping[str, str] = os.environ) -> None:
     try:
         jax.distributed.initialize(**kwargs)
     except (RuntimeError, ValueError) as exc:
-        what = (f"process {kwargs['process_id']} of {kwargs['num_processes']} at {kwargs['coordinator_address']}"
-                if kwargs else "--distributed auto")
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ScemosError(f"jax.distributed.initialize ({what}) failed: {first}") from exc
+        if not kwargs:
+            raise ScemosError(f"--distributed auto: {first} (JAX detects Cloud TPU, SLURM and Open MPI; elsewhere "
+                              "give --coordinator, --num-processes and --process-id)") from exc
+        raise ScemosError(f"jax.distributed.initialize (process {kwargs['process_id']} of {kwargs['num_processes']}, "
+                          f"coordinator {kwargs['coordinator_address']}) failed: {first}") from exc
 
 
 def is_main() -> bool:
