@@ -3,6 +3,7 @@ collection (an EMA of the inputs, updated by the loss like the VQ codebook state
 pipeline (shuffle, map, batch, per-process slice). Runnable as a script for the subprocess tests:
 
     python tests/train_toy.py WORKDIR [--devices N] [--gate FILE --gate-step S] [--nan-step S] [--steps T]
+        [--coordinator HOST:PORT --num-processes N --process-id I]  (joined as `scemos train` joins)
 
 `subprocess_env(cache_dir)` is the environment the subprocess tests run it in (see there).
 """
@@ -161,13 +162,11 @@ def main(argv=None) -> int:
     p.add_argument("--gate-step", type=int, default=-1)
     p.add_argument("--nan-step", type=int, default=-1)
     p.add_argument("--async-checkpoints", action="store_true")
-    p.add_argument("--coordinator", default="")
-    p.add_argument("--process-id", type=int, default=0)
-    p.add_argument("--num-processes", type=int, default=1)
+    from scemos_jax.train import distributed
+
+    distributed.add_arguments(p)  # --coordinator, --num-processes, --process-id, as `scemos train` has them
     args = p.parse_args(argv)
-    if args.coordinator:
-        jax.config.update("jax_cpu_collectives_implementation", "gloo")
-        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    distributed.initialize(args)
     from scemos_jax.errors import ScemosError
     from scemos_jax.train.loop import train
 
