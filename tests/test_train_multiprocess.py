@@ -5,8 +5,9 @@ checkpoint restores in one process. Plus the flag checks and the pipeline's one-
 
 The layout that makes the runs comparable: each host reads its own shard of the records
 (`records[i::2]`, shuffled on its own), so in general the two runs see the same records in other
-batches. Here the train split has exactly `batch_size` windows (6, one per `window_stride`-sized
-tail), so every batch of either run is the whole split, in some order; the losses are means over
+batches. Here the train split has exactly `batch_size` windows (6: with `window_stride` 1000 each
+of its three long sequences gives its first and its last window), so every batch of either run is
+the whole split, in some order; the losses are means over
 rows and the codebook's EMA update sums over them, so order only moves the last float bits. The
 one thing that depends on row order, the dead-code reset (which picks random rows), is switched off
 with `model.dead_fraction = 0`.
