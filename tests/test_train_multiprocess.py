@@ -7,10 +7,9 @@ The layout that makes the runs comparable: each host reads its own shard of the 
 (`records[i::2]`, shuffled on its own), so in general the two runs see the same records in other
 batches. Here the train split has exactly `batch_size` windows (6: with `window_stride` 1000 each
 of its three long sequences gives its first and its last window), so every batch of either run is
-the whole split, in some order; the losses are means over
-rows and the codebook's EMA update sums over them, so order only moves the last float bits. The
-one thing that depends on row order, the dead-code reset (which picks random rows), is switched off
-with `model.dead_fraction = 0`.
+the whole split, in some order; the losses are means over rows and the codebook's EMA update sums
+over them, so order only moves the last float bits. The one thing that depends on row order, the
+dead-code reset (which picks random rows), is switched off with `model.dead_fraction = 0`.
 """
 
 from __future__ import annotations
@@ -47,8 +46,13 @@ SCEMOS = ("import sys; sys.modules['torch'] = None; from scemos_jax.train import
 def dataset(tmp_path_factory):
     from scemos_jax.data.prepare import prepare
 
+    from scemos_jax.data import pipeline
+
     root = write_long_dataset(tmp_path_factory.mktemp("multiprocess") / "long")
-    prepare(tiny_config("vqvae", root, *OVERRIDES), workers=1, progress=False, log=lambda _: None)
+    config = tiny_config("vqvae", root, *OVERRIDES)
+    prepare(config, workers=1, progress=False, log=lambda _: None)
+    records, _ = pipeline.make_source(config, "vqvae", "train")
+    assert len(records) == config.batch_size == 6  # the layout the comparison rests on (module docstring)
     return root
 
 
