@@ -6,6 +6,8 @@ then scores every recorded chunk of the val and test splits against chance (alwa
 split's mean goal), with two controls on the same chunks: the BEVs shuffled across chunks (the
 head reads another room) and the texts shuffled (it is told another target). Navigation chunks
 (the span end > 1 m away) are reported apart: they are the ones where the room decides the goal.
+Intervals are 95 % bootstrap intervals over rooms (a room's chunks resampled together, as they are
+not independent), paired for the differences.
 
     python benchmarks/goal_head_choice.py --config experiments/scemos.py:synthetic --workdir W \
         --data DATA --steps 1500 --out goal_head.json [--config.planner.model.goal_grid=16 ...]
@@ -27,7 +29,9 @@ import numpy as np
 import optax
 
 from scemos_jax.configs import load_config
-from scemos_jax.data import pipeline
+from scemos_jax.data import cache, pipeline
+from scemos_jax.data.reader import open_dataset
+from scemos_jax.evaluate.intervals import paired_interval, ratio_interval
 from scemos_jax.io_utils import atomic_write_text
 from scemos_jax.models.goal_locator import GoalLocator, decode_goal
 from scemos_jax.models.losses import goal_head_loss
@@ -45,7 +49,14 @@ def _split_arrays(cfg, split: str, batch: int) -> dict:
             parts[k].append(np.asarray(b[k]))
     out = {k: np.concatenate(v) for k, v in parts.items()}
     keep = out.pop("weight") > 0
-    return {k: v[keep] for k, v in out.items()}
+    # the eval stream keeps the record order: the room of each chunk from its sequence
+    records, _ = pipeline.make_source(cfg, "planner", split)
+    motion = cache.MotionCache(cache.part_dir(cfg, "motion"))
+    ds = open_dataset(str(cfg.data.root))
+    rooms = np.array([ds.sequence(motion.sequences[int(i)]["id"]).scene_id for i in records[:, 0]])
+    if len(rooms) != int(keep.sum()):
+        raise SystemExit(f"{split}: {len(rooms)} records but {int(keep.sum())} chunks streamed")
+    return {**{k: v[keep] for k, v in out.items()}, "room": rooms}
 
 
 def _score(predict, data: dict, chance: np.ndarray, seed: int) -> dict:
@@ -56,18 +67,30 @@ def _score(predict, data: dict, chance: np.ndarray, seed: int) -> dict:
             "text_shuffled": (data["bev_image"], data["text"][perm], data["text_mask"][perm])}
     goal = data["goal"]
     nav = np.hypot(goal[:, 0], goal[:, 1]) > NAV_METRES
-    out = {"chunks": int(n), "navigation_chunks": int(nav.sum())}
-    chance_err = np.hypot(*(goal[:, :2] - chance[:2]).T)
+    rooms = sorted(set(data["room"][nav]))
+    out = {"chunks": int(n), "navigation_chunks": int(nav.sum()), "navigation_rooms": len(rooms)}
+
+    def per_room(values):  # (num, den) per room over its navigation chunks
+        num = np.array([values[nav & (data["room"] == r)].sum() for r in rooms], np.float64)
+        den = np.array([(nav & (data["room"] == r)).sum() for r in rooms], np.float64)
+        return num, den
+
+    errors = {"chance": np.hypot(*(goal[:, :2] - chance[:2]).T)}
+    seconds = {"chance": np.abs(chance[2] - goal[:, 2])}
     for name, (bev, text, mask) in runs.items():
         pred = np.concatenate([np.asarray(predict(bev[i:i + 64], text[i:i + 64], mask[i:i + 64]))
                                for i in range(0, n, 64)])
-        err = np.hypot(*(pred[:, :2] - goal[:, :2]).T)
-        out[name] = {"err_m": float(err.mean()), "nav_err_m": float(err[nav].mean()) if nav.any() else None,
-                     "nav_within_1m": float((err[nav] < 1.0).mean()) if nav.any() else None,
-                     "err_s": float(np.abs(pred[:, 2] - goal[:, 2]).mean())}
-    out["chance"] = {"err_m": float(chance_err.mean()), "nav_err_m": float(chance_err[nav].mean()) if nav.any() else None,
-                     "nav_within_1m": float((chance_err[nav] < 1.0).mean()) if nav.any() else None,
-                     "err_s": float(np.abs(chance[2] - goal[:, 2]).mean())}
+        errors[name] = np.hypot(*(pred[:, :2] - goal[:, :2]).T)
+        seconds[name] = np.abs(pred[:, 2] - goal[:, 2])
+    for name, err in errors.items():
+        out[name] = {"err_m": float(err.mean()), "err_s": float(seconds[name].mean()),
+                     "nav_err_m": ratio_interval(*per_room(err)),
+                     "nav_within_1m": ratio_interval(*per_room((err < 1.0).astype(float)))}
+    out["head_minus"] = {
+        other: {"nav_within_1m": paired_interval(*per_room((errors["head"] < 1.0).astype(float)),
+                                                 *per_room((errors[other] < 1.0).astype(float))),
+                "nav_err_m": paired_interval(*per_room(errors["head"]), *per_room(errors[other]))}
+        for other in ("chance", "bev_shuffled", "text_shuffled")}
     return out
 
 
