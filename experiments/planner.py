@@ -14,6 +14,7 @@ def get_config(arg=None):
     c = common.base_config("planner")
     c.variant = variant
     c.tokenizer_workdir = ""  # the VQ-VAE workdir whose tokens this planner learns
+    c.tokenizer_checkpoint = "latest"  # whose tokens: its newest checkpoint's, or "best" (by validation loss)
     c.batch_size = 32  # the paper (SceMoS, CVPR 2026)
     c.total_steps = 300_000
     c.optimizer.name = "adamw"

@@ -53,6 +53,9 @@ def get_config(arg=None):
     c = ml_collections.ConfigDict()
     c.variant = variant
     c.seed = 0
+    # Which checkpoint of each model the later stages read (tokenize, the planner and refiner's tokens,
+    # evaluate): "latest", or "best" by validation loss (needs eval_every > 0 in the model blocks).
+    c.checkpoint = "latest"
 
     c.data = ml_collections.ConfigDict()
     c.data.root = ""  # the dataset folder: --config.data.root=DATA
@@ -126,6 +129,10 @@ def get_config(arg=None):
         c.planner.model.width = 64
         c.planner.model.num_heads = 4
         c.planner.optimizer.lr = 5e-4
+        # the method's point: the goal head reads where to go off the overhead view, the plan
+        # follows it (docs/decisions.md); the tiny single-model config keeps neither
+        c.planner.model.loss.goal_weight = 1.0
+        c.planner.model.goal_input = True
         _steps(c.refiner, 200, batch=16)
         _steps(c.evaluator, 200, batch=16)
         c.evaluate.max_cases = 16

@@ -13,7 +13,7 @@ from scemos_jax.bench._random_batches import random_batch, random_data
 from scemos_jax.bench._random_models import random_variables
 from scemos_jax.configs import config_to_json, load_config, save_config
 from scemos_jax.motion import compute_stats, features_from_joints, save_stats
-from scemos_jax.train.checkpoint import Checkpointer
+from scemos_jax.train.checkpoint import BEST_FOLDER, Checkpointer
 from scemos_jax.train.optim import make_optimizer
 from scemos_jax.train.state import create_state
 from scemos_jax.train.tasks import get_task
@@ -36,9 +36,10 @@ def tiny_configs(data_root: str = "", planner_overrides=()):
     return {"tokenizer": vq, "planner": pl, "refiner": rf}
 
 
-def write_train_workdir(config, workdir: pathlib.Path, seed: int, steps=(0,)) -> list:
+def write_train_workdir(config, workdir: pathlib.Path, seed: int, steps=(0,), best: int | None = None) -> list:
     """config.json + a checkpoint of random variables at each of `steps` (the parameters shifted by
-    the step, so each differs), as `scemos train` lays them out. Returns the saved states."""
+    the step, so each differs), as `scemos train` lays them out; `best`, one of `steps`, is also kept
+    in checkpoints_best/ as a validating run keeps its best. Returns the saved states."""
     task = get_task(config, data=random_data({}, seed))
     batch = random_batch(task.batch_spec, 2, np.random.default_rng(seed))
     abstract = jax.eval_shape(task.init_variables, jax.random.PRNGKey(seed), batch)
@@ -53,6 +54,10 @@ def write_train_workdir(config, workdir: pathlib.Path, seed: int, steps=(0,)) ->
         saved.append(state.replace(step=np.int32(step), params=params))
         ckpt.save(saved[-1], task.make_data(config, 2, 0, 1), config_to_json(config))
     ckpt.close()
+    if best is not None:
+        ckpt = Checkpointer(workdir, 1, folder=BEST_FOLDER)
+        ckpt.save(saved[list(steps).index(best)], task.make_data(config, 2, 0, 1), config_to_json(config))
+        ckpt.close()
     return saved
 
 

@@ -187,7 +187,7 @@ def test_evaluation_builds_the_oracle_goal_row(workdir, models, tmp_path, monkey
 
     mean = np.array([0.5, 2.0, 3.0], np.float32)
     monkeypatch.setattr(gen, "generate", spy_generate)
-    monkeypatch.setattr(gen, "load_models", lambda w: models)
+    monkeypatch.setattr(gen, "load_models", lambda w, which="latest": models)
     monkeypatch.setattr(task_planner, "train_goal_mean", lambda cfg: mean)
     monkeypatch.setattr(reconstruction, "reconstruction_row", lambda *a, **k: {"mpjpe_mm": None})
     report = runner.evaluate_workdir(workdir, config, out=str(tmp_path / "report.json"), progress=False,

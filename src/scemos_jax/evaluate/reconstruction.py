@@ -16,9 +16,10 @@ import numpy as np
 from scemos_jax.evaluate import metrics
 
 
-def reconstruction_row(tokenizer_config, tokenizer_dir: str, scene_sdf, split: str = "test") -> dict:
+def reconstruction_row(tokenizer_config, tokenizer_dir: str, scene_sdf, split: str = "test",
+                       which: str = "latest") -> dict:
     """{mpjpe_mm, mpjve_mm, penetration_mean_cm, penetration_max_cm, mpjpe_local_mm, root_drift_mm,
-    windows, frames} of one tokenizer.
+    windows, frames} of one tokenizer (the reconstructions of its `which` checkpoint: "latest" | "best").
 
     scene_sdf(scene_id) -> a signed distance function of that scene (cached by the caller).
     """
@@ -28,7 +29,7 @@ def reconstruction_row(tokenizer_config, tokenizer_dir: str, scene_sdf, split: s
 
     motion = cache.MotionCache(cache.part_dir(tokenizer_config, "motion"))
     window = int(tokenizer_config.data.window)
-    tokens = TokenStore(tokens_dir(tokenizer_dir))
+    tokens = TokenStore(tokens_dir(tokenizer_dir, which=which))
     mean, std = np.asarray(motion.stats.mean, np.float64), np.asarray(motion.stats.std, np.float64)
     preds, trues, sdfs = [], [], []
     for i in motion.indices(split):

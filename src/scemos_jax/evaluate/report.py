@@ -90,8 +90,12 @@ def markdown(report: dict) -> str:
              f"(manifest v{report['manifest']['version']}, `{report['manifest']['hash'][:12]}`), "
              f"{report['fps']:g} fps. Commit `{report.get('commit') or 'unknown'}`.", "",
              f"Encoders: text `{enc['text']['name']}` (pretrained: {enc['text']['pretrained']}), "
-             f"BEV `{enc['bev']['name']}` (pretrained: {enc['bev']['pretrained']}).", "",
-             "## Table 1: generation on the test split", ""]
+             f"BEV `{enc['bev']['name']}` (pretrained: {enc['bev']['pretrained']}).", ""]
+    read = report.get("checkpoints")
+    if read:
+        lines += [f"Checkpoints ({read['which']}): " + ", ".join(f"{k} `{v}`" for k, v in read.items() if k != "which")
+                  + ".", ""]
+    lines += ["## Table 1: generation on the test split", ""]
     lines += _table(report["table1"], TABLE1)
     lines += ["", "The ground-truth row's FID is between its two halves (even / odd cases): the sampling noise "
               "floor. Sampled rows: the first seed. Definitions: docs/metrics.md.", ""]

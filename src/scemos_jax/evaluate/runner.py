@@ -10,7 +10,9 @@ same planner told the true end of the case's annotation instead of its goal head
 `goal_head` reports that head's error at the first capture against chance). The sampled rows run `evaluate.seeds` times (paired seeds);
 Table 1 holds the first, the strata (navigation, at target, in place) all of them, with bootstrap
 intervals and the paired difference SceMoS − shuffled BEV. Table 2: reconstruction of each
-trained tokenizer.
+trained tokenizer. The models (and the tokenizer's tokens) are read at the checkpoint `which` names
+("latest" or "best"); the evaluator, the yardstick of FID and the text-to-motion metrics, always at its
+newest, so reports of either choice share one scale. The report records every checkpoint read.
 """
 
 from __future__ import annotations
@@ -189,6 +191,23 @@ def goal_chance(workdir: pathlib.Path, cases: list, notes: list) -> np.ndarray |
     return world_from_body(poses, np.broadcast_to(mean[:2], (len(cases), 2)))
 
 
+def checkpoints_read(w: pathlib.Path, which: str) -> dict:
+    """{"which", and per model folder of W that holds checkpoints (relative path): the id
+    (step<S>-<digest12>) of the checkpoint the evaluation reads}."""
+    from scemos_jax.data.tokens import checkpoint_id
+    from scemos_jax.train.checkpoint import checkpoint_identity
+
+    a1 = layout.baseline_dir(w).relative_to(w)
+    reads = [(layout.TOKENIZER, which), (layout.PLANNER, which), (layout.REFINER, which),
+             (layout.EVALUATOR, "latest")] + [(str(a1 / n), which) for n in (layout.TOKENIZER, layout.PLANNER,
+                                                                            layout.REFINER)]
+    out = {"which": which}
+    for folder, how in reads:
+        if (w / folder / "checkpoints").is_dir():
+            out[folder] = checkpoint_id(*checkpoint_identity(w / folder, how))
+    return out
+
+
 def git_commit() -> str | None:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
@@ -199,8 +218,9 @@ def git_commit() -> str | None:
 
 
 def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = True,
-                     log: Callable[[str], None] = print) -> dict:
-    """Build (or read) W/manifest.json, score every row, write `out` (default W/report.json) + .md."""
+                     log: Callable[[str], None] = print, which: str = "latest") -> dict:
+    """Build (or read) W/manifest.json, score every row, write `out` (default W/report.json) + .md.
+    which: "latest" | "best", the checkpoint of each model read (module docstring)."""
     from scemos_jax.data import open_dataset
     from scemos_jax.data.cache import dataset_identity
     from scemos_jax.evaluate.embed import MotionEmbedder
@@ -233,7 +253,7 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
 
     gt = ground_truth_motions(ds, cases, fps)
     gt_emb = embedder.embed(gt, fps)
-    models = load_models(w)
+    models = load_models(w, which=which)
     # The evaluator embeds a motion's first window, which the case's first instruction describes.
     text_emb = embedder.embed_texts([c["instructions"][0] for c in cases], models.text_encoder)
     add_row("ground truth", [gt], self_reference=True)
@@ -250,7 +270,7 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
     if bool(ev.get("teacher_forced", True)):
         from scemos_jax.data.tokens import TokenStore, tokens_dir
 
-        store = TokenStore(tokens_dir(str(w / layout.TOKENIZER)))
+        store = TokenStore(tokens_dir(str(w / layout.TOKENIZER), which=which))
         missing = sorted({c["sequence"] for c in cases} - set(store.by_id))
         if missing:
             notes.append(f"teacher-forced row not run: the tokenizer's tokens lack {len(missing)} test sequences")
@@ -267,7 +287,7 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
         add_row(ORACLE, [generate_cases(models, ds, run, config.generate, progress, goals=ends) for run in runs])
     a1 = layout.baseline_dir(w)
     if (a1 / layout.PLANNER / "checkpoints").is_dir():
-        a1_models = load_models(a1)
+        a1_models = load_models(a1, which=which)
         add_row("A1 (scene-agnostic tokenizer)",
                 [generate_cases(a1_models, ds, run, config.generate, progress) for run in runs])
     counts = manifest["counts"]
@@ -284,10 +304,12 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
 
     table2 = {}
     tok_cfg = blocks.model_config(config, "tokenizer", w)
-    table2["SceMoS tokenizer (height map)"] = reconstruction_row(tok_cfg, str(w / layout.TOKENIZER), scenes.sdf)
+    table2["SceMoS tokenizer (height map)"] = reconstruction_row(tok_cfg, str(w / layout.TOKENIZER), scenes.sdf,
+                                                                 which=which)
     if (a1 / layout.TOKENIZER / "tokens").is_dir():
         a1_cfg = blocks.model_config(config, "a1_tokenizer", w)
-        table2["A1 (scene-agnostic)"] = reconstruction_row(a1_cfg, str(a1 / layout.TOKENIZER), scenes.sdf)
+        table2["A1 (scene-agnostic)"] = reconstruction_row(a1_cfg, str(a1 / layout.TOKENIZER), scenes.sdf,
+                                                           which=which)
 
     report = {
         "dataset": {"root": str(pathlib.Path(root).resolve()), "identity": dataset_identity(root), "name": ds.name,
@@ -299,6 +321,7 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
         "seeds": {"config": int(config.seed), "evaluate": int(ev.seed), "cases": [c["seed"] for c in cases],
                   "paired": len(runs)},
         "commit": git_commit(),
+        "checkpoints": checkpoints_read(w, which),
         "mitsuba_variant": select_variant(None),  # what rendered the BEVs (the same pixels on every variant)
         "manifest": {"version": manifest["version"], "hash": manifest["hash"], "num_cases": len(cases),
                      "counts": counts},

@@ -10,7 +10,10 @@
     evaluate     W/manifest.json, W/report.json, W/report.md
 
 A stage's hash covers its config block and the hashes of the stages it reads, so changing the
-tokenizer reruns tokenize, planner and refiner but not the evaluator.
+tokenizer reruns tokenize, planner and refiner but not the evaluator. `config.checkpoint = "best"`
+makes tokenize, the planner and refiner (through their tokens) and evaluate read each model's best
+checkpoint by validation loss; it enters those hashes only then, so "latest" keeps the hashes of
+runs made before the key.
 """
 
 from __future__ import annotations
@@ -70,11 +73,11 @@ def _train(cfg: ml_collections.ConfigDict, folder: pathlib.Path):
     return run
 
 
-def _tokenize(folder: pathlib.Path):
+def _tokenize(folder: pathlib.Path, which: str):
     def run(ctx: Context) -> dict:
         from scemos_jax.data.tokenizer_run import tokenize_workdir
 
-        out, _ = tokenize_workdir(str(folder), progress=ctx.progress)
+        out, _ = tokenize_workdir(str(folder), progress=ctx.progress, which=which)
         return {"tokens": out}
     return run
 
@@ -99,7 +102,8 @@ def _prepare(model_cfgs: list, stats_targets: list):
 def _evaluate(ctx: Context) -> dict:
     from scemos_jax.evaluate.runner import evaluate_workdir
 
-    report = evaluate_workdir(ctx.workdir, ctx.config, progress=ctx.progress, log=ctx.log)
+    report = evaluate_workdir(ctx.workdir, ctx.config, progress=ctx.progress, log=ctx.log,
+                              which=blocks.checkpoint_choice(ctx.config))
     return {"report": str(ctx.workdir / layout.REPORT_JSON), "cases": report["manifest"]["num_cases"]}
 
 
@@ -107,9 +111,15 @@ def _cfg(c: ml_collections.ConfigDict) -> dict:
     return json.loads(configs.config_to_json(c))
 
 
+def _choice(which: str) -> dict:
+    """What the checkpoint choice adds to a reading stage's payload: nothing for "latest"."""
+    return {} if which == "latest" else {"checkpoint": which}
+
+
 def build_stages(config: ml_collections.ConfigDict, workdir) -> list[Stage]:
     """Every stage of `config` in order (the A1 stages only when config.baselines.a1)."""
     blocks.check_pipeline_config(config)
+    which = blocks.checkpoint_choice(config)
     w = pathlib.Path(workdir).resolve()
     cfg = {name: blocks.model_config(config, name, w) for name in blocks.MODEL_BLOCKS}
     use_a1 = bool(config.get("baselines", {}).get("a1", False))
@@ -131,7 +141,7 @@ def build_stages(config: ml_collections.ConfigDict, workdir) -> list[Stage]:
     stages = [
         Stage("prepare", (), prep_payload, _prepare(prep_cfgs, stats)),
         Stage("tokenizer", ("prepare",), _cfg(cfg["tokenizer"]), _train(cfg["tokenizer"], tok), tok),
-        Stage("tokenize", ("tokenizer",), None, _tokenize(tok)),
+        Stage("tokenize", ("tokenizer",), _choice(which) or None, _tokenize(tok, which)),
         Stage("planner", ("tokenize",), _cfg(cfg["planner"]), _train(cfg["planner"], pl), pl),
         Stage("refiner", ("tokenize",), _cfg(cfg["refiner"]), _train(cfg["refiner"], rf), rf),
         Stage("evaluator", ("prepare",), _cfg(cfg["evaluator"]), _train(cfg["evaluator"], ev), ev),
@@ -141,12 +151,12 @@ def build_stages(config: ml_collections.ConfigDict, workdir) -> list[Stage]:
         a_tok, a_pl, a_rf = (a1_dir / n for n in (layout.TOKENIZER, layout.PLANNER, layout.REFINER))
         stages += [
             Stage("a1_tokenizer", ("prepare",), _cfg(cfg["a1_tokenizer"]), _train(cfg["a1_tokenizer"], a_tok), a_tok),
-            Stage("a1_tokenize", ("a1_tokenizer",), None, _tokenize(a_tok)),
+            Stage("a1_tokenize", ("a1_tokenizer",), _choice(which) or None, _tokenize(a_tok, which)),
             Stage("a1_planner", ("a1_tokenize",), _cfg(cfg["a1_planner"]), _train(cfg["a1_planner"], a_pl), a_pl),
             Stage("a1_refiner", ("a1_tokenize",), _cfg(cfg["a1_refiner"]), _train(cfg["a1_refiner"], a_rf), a_rf),
         ]
         model_stages += ["a1_planner", "a1_refiner"]
-    eval_payload = {k: _cfg(config[k]) for k in ("generate", "evaluate") if k in config}
+    eval_payload = {**{k: _cfg(config[k]) for k in ("generate", "evaluate") if k in config}, **_choice(which)}
     stages.append(Stage("evaluate", tuple(model_stages), eval_payload, _evaluate))
     return stages
 
