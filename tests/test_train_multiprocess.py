@@ -120,6 +120,52 @@ def test_two_processes_of_scemos_train_match_one_and_restore_in_one(dataset, tmp
         Checkpointer(multi, 2).resume(None, None)
 
 
+UNEVEN_VALIDATION = f"""
+import argparse, dataclasses, sys
+sys.modules.setdefault("torch", None)
+sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r})
+import numpy as np, train_toy
+from scemos_jax.train import distributed
+parser = argparse.ArgumentParser()
+parser.add_argument("workdir")
+distributed.add_arguments(parser)
+args = parser.parse_args()
+distributed.initialize(args)
+from scemos_jax.train.loop import train
+train_toy.skip_plots()
+
+def eval_data(config, local, index, count):
+    rng = np.random.default_rng(index)
+    for _ in range(3 if index == 0 else 2):  # the hosts' val shards differ by one full batch
+        yield {{"x": rng.standard_normal((local, train_toy.IN_DIM)).astype(np.float32),
+               "y": rng.standard_normal((local, train_toy.OUT_DIM)).astype(np.float32),
+               "weight": np.ones(local, np.float32)}}
+
+config = train_toy.toy_config(total_steps=4, checkpoint_every=4, eval_every=2, eval_batches=8)
+train(config, args.workdir, dataclasses.replace(train_toy.make_task(config), make_eval_data=eval_data), progress=False)
+"""
+
+
+@pytest.mark.multiprocess
+@pytest.mark.slow
+def test_validation_with_uneven_host_shards_evaluates_as_many_batches_on_every_process(tmp_path):
+    # Each process evaluating its own number of batches would leave one waiting in a collective
+    # the other never joins: the run hangs (killed here at the timeout).
+    coordinator = f"127.0.0.1:{_free_port()}"
+    procs = [subprocess.Popen([sys.executable, "-c", UNEVEN_VALIDATION, str(tmp_path / "w"), "--coordinator",
+                               coordinator, "--num-processes", "2", "--process-id", str(i)],
+                              env=train_toy.subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for i in range(2)]
+    try:
+        outputs = [p.communicate(timeout=240) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    for p, (_, err) in zip(procs, outputs):
+        assert p.returncode == 0, err[-3000:]
+    assert [r["step"] for r in read_metrics(tmp_path / "w") if "val_loss" in r] == [2, 4]
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--process-id", "1"], "--process-id needs --coordinator (or SCEMOS_COORDINATOR) and --num-processes"),
     (["--coordinator", "h:1", "--num-processes", "2"], "--coordinator needs --process-id (or SCEMOS_PROCESS_ID)"),

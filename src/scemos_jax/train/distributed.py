@@ -17,6 +17,8 @@ from __future__ import annotations
 import os
 from typing import Mapping
 
+import numpy as np
+
 from scemos_jax.errors import ScemosError
 
 # (argparse dest, flag, environment variable)
@@ -126,3 +128,14 @@ def barrier(name: str) -> None:
         from jax.experimental import multihost_utils
 
         multihost_utils.sync_global_devices(name)
+
+
+def fewest(count: int) -> int:
+    """The smallest `count` any process holds (`count` itself with one process)."""
+    import jax
+
+    if jax.process_count() == 1:
+        return int(count)
+    from jax.experimental import multihost_utils
+
+    return int(multihost_utils.process_allgather(np.int32(count)).min())

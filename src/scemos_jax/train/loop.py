@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from scemos_jax import configs, folder_safety
 from scemos_jax.errors import ScemosError
-from scemos_jax.train import logging as run_logging
+from scemos_jax.train import distributed, logging as run_logging
 from scemos_jax.train.checkpoint import BEST_FOLDER, Checkpointer, abstract_like, saved_steps
 from scemos_jax.train.optim import learning_rate_schedule, make_optimizer
 from scemos_jax.train.sharding import local_batch_size, make_mesh, replicate, replicated, shard_batch
@@ -93,13 +93,15 @@ class Validation:
     def __init__(self, task: Task, config, mesh):
         wanted = int(config.get("eval_batches", 8))
         local = local_batch_size(int(config.batch_size), mesh)
-        self.batches = []
+        host = []
         for batch in task.make_eval_data(config, local, jax.process_index(), jax.process_count()):
             if "weight" in batch and not (batch["weight"] > 0).all():
                 continue
-            self.batches.append(shard_batch({k: v for k, v in batch.items() if k != "weight"}, mesh))
-            if len(self.batches) == wanted:
+            host.append({k: v for k, v in batch.items() if k != "weight"})
+            if len(host) == wanted:
                 break
+        # Host shards may differ by a record, so by a full batch: every process evaluates as many.
+        self.batches = [shard_batch(b, mesh) for b in host[:distributed.fewest(len(host))]]
         if not self.batches:
             raise ScemosError(f"eval_every: the val split gives no full batch of {config.batch_size} "
                               f"{task.name} examples; lower batch_size or set eval_every=0")
