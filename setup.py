@@ -3,7 +3,8 @@
 The experiment configs stay in the top-level `experiments/` folder, where users read and copy
 them, and ship inside the package as `scemos_jax.experiments`, so that `--config vqvae:tiny`
 works from any folder after a plain `pip install`. pyproject.toml alone cannot map one extra
-package onto a folder outside `src/` next to the discovered ones.
+package onto a folder outside `src/` next to the discovered ones. The pretrained releases
+(`src/scemos_jax/weights/NAME/`, read by `--weights NAME`) ship as package data.
 """
 
 from setuptools import find_packages, setup
@@ -11,4 +12,5 @@ from setuptools import find_packages, setup
 setup(
     packages=find_packages("src") + ["scemos_jax.experiments"],
     package_dir={"": "src", "scemos_jax.experiments": "experiments"},
+    package_data={"scemos_jax": ["weights/*/*", "weights/*/a1/*"]},
 )

@@ -1,4 +1,5 @@
-"""`scemos generate --workdir W --text T [--text T2 ...] --out DIR`: motions in a scene from text."""
+"""`scemos generate --workdir W --text T [--text T2 ...] --out DIR`: motions in a scene from text
+(or `--weights DIR|NAME --data DATA` for exported weights, without a workdir)."""
 
 from __future__ import annotations
 
@@ -29,8 +30,12 @@ def _point(text: str | None, flag: str = "--start"):
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--workdir", required=True, help="pipeline workdir (tokenizer/, planner/, refiner/, stats.npz)")
-    parser.add_argument("--data", default=None, help="dataset folder (default: the planner config's data.root)")
+    models = parser.add_mutually_exclusive_group(required=True)
+    models.add_argument("--workdir", help="pipeline workdir (tokenizer/, planner/, refiner/, stats.npz)")
+    models.add_argument("--weights", metavar="DIR|NAME",
+                        help="exported weights (scemos export-weights), or the name of a shipped release")
+    parser.add_argument("--data", default=None,
+                        help="dataset folder (default with --workdir: the planner config's data.root)")
     parser.add_argument("--checkpoint", choices=("latest", "best"), default="latest",
                         help="each model's newest checkpoint, or its best by validation loss (kept when trained "
                              "with eval_every; the planner should then have trained on the best tokenizer's tokens)")
@@ -63,7 +68,7 @@ def _scene(args, models):
     from scemos_jax import configs
     from scemos_jax.data.reader import open_dataset
 
-    root = args.data or str(configs.config_from_workdir(os.path.join(models.workdir, "planner")).data.get("root", ""))
+    root = _data_root(args, models)
     if not root:
         raise ScemosError("no dataset: pass --data DATA, or --scene-mesh PATH for your own room")
     ds = open_dataset(root)
@@ -76,6 +81,15 @@ def _scene(args, models):
     elif scene_id not in ds.scene_ids():
         raise ScemosError(f"{root}: no scene {scene_id!r} (scenes: {', '.join(ds.scene_ids()[:10])} ...)")
     return ds.scene(scene_id), scene_id
+
+
+def _data_root(args, models) -> str:
+    """--data, else the dataset the workdir's planner trained on ("" for exported weights)."""
+    from scemos_jax import configs
+
+    if args.data or not models.workdir:
+        return args.data or ""
+    return str(configs.config_from_workdir(os.path.join(models.workdir, "planner")).data.get("root", ""))
 
 
 def is_generated_npz(path: str) -> bool:
@@ -98,12 +112,9 @@ def _check_out(args, models, scene_id: str) -> None:
     out = args.out
     if os.path.exists(out) and not os.path.isdir(out):
         raise ScemosError(f"--out {out}: is a file; --out names the folder the .npz, .bvh and .mp4 go to")
-    data = None
-    if not args.scene_mesh:
-        from scemos_jax import configs
-
-        data = args.data or str(configs.config_from_workdir(os.path.join(models.workdir, "planner")).data.get("root", ""))
-    folder_safety.check_apart(out, {"--workdir": str(models.workdir), "the dataset": data}, allow_contains=True)
+    data = None if args.scene_mesh else _data_root(args, models)
+    folder_safety.check_apart(out, {"--workdir": models.workdir or None, "--weights": models.weights or None,
+                                    "the dataset": data}, allow_contains=True)
     prefix = os.path.join(out, f"{scene_id}_seed{args.seed}")
     targets = [prefix + ".npz", prefix + ".bvh"] + ([] if args.no_video else [prefix + ".mp4"])
     folder_safety.refuse_overwrite(targets, ours=is_generated_npz(prefix + ".npz"), what="a generated motion",
@@ -111,7 +122,8 @@ def _check_out(args, models, scene_id: str) -> None:
 
 
 def run(args) -> int:
-    from scemos_jax.generate import generate, load_models
+    from scemos_jax.generate import generate, load_exported, load_models
+    from scemos_jax.generate.weights import resolve
     from scemos_jax.generate.outputs import write_outputs
 
     if args.frames < 1:
@@ -120,7 +132,10 @@ def run(args) -> int:
         raise ScemosError(f"--out-fps must be a number in (0, {MAX_OUT_FPS:g}], got {args.out_fps}")
     if any(not t.strip() for t in args.text):
         raise ScemosError("--text must not be empty")
-    models = load_models(args.workdir, which=args.checkpoint)
+    if args.weights and args.checkpoint != "latest":
+        raise ScemosError("--checkpoint applies to --workdir; exported weights hold the checkpoint they were "
+                          "exported from (scemos export-weights --checkpoint)")
+    models = load_exported(resolve(args.weights)) if args.weights else load_models(args.workdir, which=args.checkpoint)
     scene, scene_id = _scene(args, models)
     _check_out(args, models, scene_id)  # before the generation, not after it
     check_writable(args.out)  # not after the whole generation

@@ -9,7 +9,8 @@ and orbax checkpoints under `checkpoints/<step>`):
     W/stats.npz    normalisation statistics of the training split (motion.save_stats)
 
 Only the newest checkpoint that reads back intact (its SHA-256 digest matches) is used
-(train.checkpoint.restore_model); every problem is a DataError naming the file.
+(train.checkpoint.restore_model); every problem is a DataError naming the file. `load_exported`
+builds the same Models from a folder `scemos export-weights` wrote (generate/weights.py).
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ class Models:
     when it has its own BEV CNN. fps: model frame rate; grid, radius, ceiling_cut: height maps;
     window_tokens: decoder window; context_tokens: planner context length; bev_every: tokens
     between BEV re-captures; bev_view, bev_extent: the BEV the planner was trained on ("corner" |
-    "overhead", the overhead side in metres); sampling: the planner config's defaults.
+    "overhead", the overhead side in metres); sampling: the planner config's defaults; workdir or
+    weights: where they were read.
     """
 
     vqvae: Any
@@ -60,7 +62,8 @@ class Models:
     sampling: dict = dataclasses.field(default_factory=lambda: {"guidance_scale": 1.0, "temperature": 1.0,
                                                                   "top_k": 0})
     encoders: dict = dataclasses.field(default_factory=dict)
-    workdir: str = ""
+    workdir: str = ""  # the pipeline workdir read, or "" for exported weights
+    weights: str = ""  # the exported folder read (load_exported), or ""
 
     @property
     def codebook_size(self) -> int:
@@ -87,7 +90,6 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
                 which: str = "latest") -> Models:
     """The models of pipeline workdir W (layout above). `text_encoder` replaces the config's one;
     `which="best"` loads each model's best checkpoint by validation loss instead of its newest."""
-    from scemos_jax.models.registry import build_model
     from scemos_jax.train.checkpoint import restore_model
 
     root = pathlib.Path(workdir).resolve()
@@ -101,10 +103,42 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
                         "(run `scemos pipeline` first)")
     vq_cfg, vq_vars = restore_model(root / TOKENIZER, expected_task=EXPECTED_TASK[TOKENIZER], which=which)
     pl_cfg, pl_vars = restore_model(root / PLANNER, expected_task=EXPECTED_TASK[PLANNER], which=which)
-    refiner = refiner_params = None
+    refiner = None
     if (root / REFINER).is_dir():
-        rf_cfg, rf_vars = restore_model(root / REFINER, expected_task=EXPECTED_TASK[REFINER], which=which)
-        refiner, refiner_params = build_model("refiner", rf_cfg), rf_vars["params"]
+        refiner = restore_model(root / REFINER, expected_task=EXPECTED_TASK[REFINER], which=which)
+    return _assemble(root, (vq_cfg, vq_vars), (pl_cfg, pl_vars), refiner, load_stats(root / STATS), text_encoder,
+                     workdir=str(root))
+
+
+def load_exported(folder: str | pathlib.Path, *, part: str = "", require_refiner: bool = True,
+                  text_encoder: Any = None) -> Models:
+    """The same Models from a folder `scemos export-weights` wrote (generate/weights.py), each file's
+    SHA-256 checked against its weights.json; `part="a1"` reads the A1 baseline's models."""
+    from scemos_jax.generate.weights import Export
+
+    export = Export(folder)
+    prefix = f"{part}/" if part else ""
+    if require_refiner and not export.has(f"{prefix}{REFINER}.json"):
+        raise DataError(f"{export.folder}: the export holds no {prefix}{REFINER}")
+    read = {name: export.model(prefix + name)[1:] for name in (TOKENIZER, PLANNER, REFINER)
+            if export.has(f"{prefix}{name}.json")}
+    missing = [f"{prefix}{n}" for n in (TOKENIZER, PLANNER) if n not in read]
+    if missing:
+        raise DataError(f"{export.folder}: the export holds no {', '.join(missing)}")
+    return _assemble(export.folder / part, read[TOKENIZER], read[PLANNER], read.get(REFINER), export.stats(part),
+                     text_encoder, weights=str(export.folder))
+
+
+def _assemble(root: pathlib.Path, tokenizer, planner, refiner, stats: NormStats, text_encoder: Any,
+              workdir: str = "", weights: str = "") -> Models:
+    """Models from (config, variables) of the tokenizer, the planner and the refiner (or None); `root`
+    names errors."""
+    from scemos_jax.models.registry import build_model
+
+    (vq_cfg, vq_vars), (pl_cfg, pl_vars) = tokenizer, planner
+    refiner_model = refiner_params = None
+    if refiner is not None:
+        refiner_model, refiner_params = build_model("refiner", refiner[0]), refiner[1]["params"]
     vqvae = build_model("vqvae", vq_cfg)
     planner = build_model("planner", pl_cfg)
     if int(planner.codebook_size) != int(vqvae.codebook_size):
@@ -119,7 +153,7 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
     sampling = pl_cfg.get("sampling")
     return Models(
         vqvae=vqvae, vqvae_vars=vq_vars, planner=planner, planner_params=pl_vars["params"],
-        refiner=refiner, refiner_params=refiner_params, stats=load_stats(root / STATS),
+        refiner=refiner_model, refiner_params=refiner_params, stats=stats,
         text_encoder=text_encoder if text_encoder is not None else _text_encoder(pl_cfg),
         image_encoder=None if planner.bev_encoder == "cnn" else _image_encoder(pl_cfg),
         fps=float(vq_cfg.data.fps), grid=int(vq_cfg.scene.grid), radius=float(vq_cfg.scene.radius),
@@ -129,7 +163,7 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
         sampling=dict(sampling.to_dict()) if sampling is not None else {"guidance_scale": 1.0, "temperature": 1.0,
                                                                          "top_k": 0},
         encoders={"text": str(pl_cfg.encoders.text), "bev": str(pl_cfg.encoders.bev)},
-        workdir=str(root))
+        workdir=workdir, weights=weights)
 
 
 def bev_view_fields(config) -> dict:
@@ -142,6 +176,6 @@ def bev_view_fields(config) -> dict:
 
 def models_summary(models: Models) -> str:
     """One JSON line describing the loaded models (for logs and outputs)."""
-    return json.dumps({"workdir": models.workdir, "fps": models.fps, "grid": models.grid,
+    return json.dumps({"workdir": models.workdir, "weights": models.weights, "fps": models.fps, "grid": models.grid,
                        "codebook_size": models.codebook_size, "refiner": models.refiner is not None,
                        "encoders": models.encoders}, sort_keys=True)
