@@ -88,22 +88,25 @@ def _equal(a, b) -> bool:
 def best_run(tmp_path_factory):
     """A tiny pipeline with checkpoint = "best" whose models stand in for trained ones: random
     variables at steps 0 and 1, step 0 kept as the best (so best != newest); prepare, tokenize and
-    evaluate run for real (the evaluation on few short cases, text encoded by a hashed featuriser)."""
+    evaluate run for real, except that the text is encoded by a hashed featuriser and each case's
+    "generated" motion is its ground truth (these tests check which checkpoints are read, and
+    compiling generation would take most of a minute here)."""
     base = tmp_path_factory.mktemp("best_pipeline")
     root = write_long_dataset(base / "data")
     config = configs.load_config("experiments/scemos.py:tiny", [
         f"--config.data.root={root}", "--config.checkpoint=best", "--config.tokenizer.eval_every=2",
         "--config.planner.eval_every=2", "--config.refiner.eval_every=2", "--config.evaluate.max_cases=2",
-        "--config.evaluate.max_frames=16", "--config.evaluate.shuffled_bev=false", "--config.evaluate.voxel=0.1",
-        "--config.generate.greedy=true"])
+        "--config.evaluate.max_frames=16", "--config.evaluate.shuffled_bev=false",
+        "--config.evaluate.without_refiner=false", "--config.evaluate.voxel=0.1"])
     w = base / "W"
-    run_pipeline(config, w, only=["prepare"], progress=False, log=lambda _: None)
+    run_pipeline(config, w, only=["prepare"], progress=False, workers=1, log=lambda _: None)
     hashes = stage_hashes(build_stages(config, w))
     for seed, name in enumerate(("tokenizer", "planner", "refiner", "evaluator")):
         best = None if name == "evaluator" else 0  # the evaluator validates nothing: read at its newest
         gw.write_train_workdir(model_config(config, name, w), w / name, seed=seed, steps=(0, 1), best=best)
         markers.write_marker(w, name, hashes[name], 0.0, {"workdir": str(w / name)})
     import scemos_jax.generate as gen
+    from scemos_jax.evaluate import runner
 
     real, loaded = gen.load_models, []
 
@@ -113,6 +116,7 @@ def best_run(tmp_path_factory):
 
     mp = pytest.MonkeyPatch()
     mp.setattr(gen, "load_models", load_models)
+    mp.setattr(runner, "generate_cases", lambda models, ds, cases, *a, **k: runner.ground_truth_motions(ds, cases, 10.0))
     try:
         ran = run_pipeline(config, w, only=["tokenize", "evaluate"], progress=False, log=lambda _: None)
     finally:
