@@ -14,10 +14,21 @@ class MotionEmbedder:
     `window` frames (zero-padded with a mask, as in training) -> the evaluator's motion embedding."""
 
     def __init__(self, evaluator_workdir, stats):
-        from scemos_jax.models.registry import build_model
         from scemos_jax.train.checkpoint import restore_model
 
-        self.config, variables = restore_model(evaluator_workdir, expected_task="evaluator")
+        self._setup(*restore_model(evaluator_workdir, expected_task="evaluator"), stats)
+
+    @classmethod
+    def from_variables(cls, config, variables, stats) -> "MotionEmbedder":
+        """The embedder of an evaluator given as (config, variables) (exported weights)."""
+        embedder = cls.__new__(cls)
+        embedder._setup(config, variables, stats)
+        return embedder
+
+    def _setup(self, config, variables, stats) -> None:
+        from scemos_jax.models.registry import build_model
+
+        self.config = config
         self.model = build_model("evaluator", self.config)
         self.window = int(self.config.data.window)
         self.mean, self.std = np.asarray(stats.mean, np.float32), np.asarray(stats.std, np.float32)

@@ -13,6 +13,8 @@ intervals and the paired difference SceMoS − shuffled BEV. Table 2: reconstruc
 trained tokenizer. The models (and the tokenizer's tokens) are read at the checkpoint `which` names
 ("latest" or "best"); the evaluator, the yardstick of FID and the text-to-motion metrics, always at its
 newest, so reports of either choice share one scale. The report records every checkpoint read.
+The models come from a source (evaluate/sources.py): a pipeline workdir, or exported weights
+(`evaluate_exported`: no stored tokens, so no teacher-forced row and no Table 2).
 """
 
 from __future__ import annotations
@@ -173,39 +175,15 @@ def seeded(cases: list, k: int) -> list:
     return [dict(c, seed=int(c["seed"]) + k * len(cases)) for c in cases] if k else cases
 
 
-def goal_chance(workdir: pathlib.Path, cases: list, notes: list) -> np.ndarray | None:
-    """(n, 2) world (x, z): the train split's mean goal (train.task_planner.train_goal_mean, body
-    frame) placed at each case's start, the goal head's chance level; None (and a note) where the
-    planner's training data cannot be read."""
-    from scemos_jax import configs
-    from scemos_jax.errors import ScemosError
+def goal_chance(mean: np.ndarray | None, cases: list) -> np.ndarray | None:
+    """(n, 2) world (x, z): the train split's mean goal (`mean`, body frame; None: not known) placed
+    at each case's start, the goal head's chance level."""
     from scemos_jax.generate.goals import world_from_body
-    from scemos_jax.train.task_planner import train_goal_mean
 
-    try:
-        mean = train_goal_mean(configs.config_from_workdir(workdir / layout.PLANNER))
-    except ScemosError as exc:
-        notes.append(f"goal head chance level not measured: {exc}")
+    if mean is None:
         return None
     poses = np.array([[*c["start"], c["yaw"]] for c in cases], np.float64)
-    return world_from_body(poses, np.broadcast_to(mean[:2], (len(cases), 2)))
-
-
-def checkpoints_read(w: pathlib.Path, which: str) -> dict:
-    """{"which", and per model folder of W that holds checkpoints (relative path): the id
-    (step<S>-<digest12>) of the checkpoint the evaluation reads}."""
-    from scemos_jax.data.tokens import checkpoint_id
-    from scemos_jax.train.checkpoint import checkpoint_identity
-
-    a1 = layout.baseline_dir(w).relative_to(w)
-    reads = [(layout.TOKENIZER, which), (layout.PLANNER, which), (layout.REFINER, which),
-             (layout.EVALUATOR, "latest")] + [(str(a1 / n), which) for n in (layout.TOKENIZER, layout.PLANNER,
-                                                                            layout.REFINER)]
-    out = {"which": which}
-    for folder, how in reads:
-        if (w / folder / "checkpoints").is_dir():
-            out[folder] = checkpoint_id(*checkpoint_identity(w / folder, how))
-    return out
+    return world_from_body(poses, np.broadcast_to(np.asarray(mean)[:2], (len(cases), 2)))
 
 
 def git_commit() -> str | None:
@@ -221,24 +199,39 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
                      log: Callable[[str], None] = print, which: str = "latest") -> dict:
     """Build (or read) W/manifest.json, score every row, write `out` (default W/report.json) + .md.
     which: "latest" | "best", the checkpoint of each model read (module docstring)."""
-    from scemos_jax.data import open_dataset
-    from scemos_jax.data.cache import dataset_identity
-    from scemos_jax.evaluate.embed import MotionEmbedder
-    from scemos_jax.evaluate.reconstruction import reconstruction_row
-    from scemos_jax.generate import load_models
-    from scemos_jax.motion.normalize import load_stats
-    from scemos_jax.pipeline import blocks
+    from scemos_jax.evaluate.sources import WorkdirSource
 
     w = pathlib.Path(workdir).resolve()
+    return evaluate(WorkdirSource(w, which), config, w / layout.MANIFEST, pathlib.Path(out) if out else
+                    w / layout.REPORT_JSON, progress, log)
+
+
+def evaluate_exported(weights_dir, config, out, progress: bool = True, log: Callable[[str], None] = print) -> dict:
+    """The same report for exported weights (generate/weights.py) on config.data.root; the manifest
+    is built (or read) beside the report, as `<out stem>.manifest.json`."""
+    from scemos_jax.evaluate.sources import ExportedSource
+
+    out = pathlib.Path(out)
+    return evaluate(ExportedSource(weights_dir), config, out.with_name(f"{out.stem}.manifest.json"), out, progress,
+                    log)
+
+
+def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, progress: bool = True,
+             log: Callable[[str], None] = print) -> dict:
+    """Score every row of `source`'s models (evaluate/sources.py) on the manifest at manifest_path
+    (built there first when missing) and write the report to `out` (+ .md)."""
+    from scemos_jax.data import open_dataset
+    from scemos_jax.data.cache import dataset_identity
+
     root = str(config.data.root)
     ev = config.evaluate
     fps = float(config.data.fps)
-    manifest = manifest_for(w / layout.MANIFEST, root, fps, ev.max_cases, ev.max_frames, ev.min_frames, ev.seed)
+    manifest = manifest_for(manifest_path, root, fps, ev.max_cases, ev.max_frames, ev.min_frames, ev.seed)
     cases = manifest["cases"]
     log(f"evaluate: {len(cases)} cases (manifest {manifest['hash'][:12]})")
     ds = open_dataset(root)
     scenes = SceneCache(ds, float(ev.get("voxel", 0.02)))
-    embedder = MotionEmbedder(w / layout.EVALUATOR, load_stats(w / layout.STATS))
+    embedder = source.embedder()
     notes = []
     runs = [seeded(cases, k) for k in range(max(1, int(ev.get("seeds", 1))))]  # paired seeds
     per_case: dict[str, list[list[dict]]] = {}  # row -> [seed][case] scene scores
@@ -253,7 +246,7 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
 
     gt = ground_truth_motions(ds, cases, fps)
     gt_emb = embedder.embed(gt, fps)
-    models = load_models(w, which=which)
+    models = source.models()
     # The evaluator embeds a motion's first window, which the case's first instruction describes.
     text_emb = embedder.embed_texts([c["instructions"][0] for c in cases], models.text_encoder)
     add_row("ground truth", [gt], self_reference=True)
@@ -267,10 +260,8 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
     if bool(ev.get("without_refiner", True)) and models.refiner is not None:
         # The same samples with the decoded root kept: what the refiner changes, and nothing else.
         add_row("SceMoS without refiner", unrefined)
-    if bool(ev.get("teacher_forced", True)):
-        from scemos_jax.data.tokens import TokenStore, tokens_dir
-
-        store = TokenStore(tokens_dir(str(w / layout.TOKENIZER), which=which))
+    store = source.token_store(notes) if bool(ev.get("teacher_forced", True)) else None
+    if store is not None:
         missing = sorted({c["sequence"] for c in cases} - set(store.by_id))
         if missing:
             notes.append(f"teacher-forced row not run: the tokenizer's tokens lack {len(missing)} test sequences")
@@ -285,9 +276,8 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
     ends = [annotation_end(ds, c) for c in cases] if goal_input else None
     if goal_input and bool(ev.get("oracle_goal", True)):
         add_row(ORACLE, [generate_cases(models, ds, run, config.generate, progress, goals=ends) for run in runs])
-    a1 = layout.baseline_dir(w)
-    if (a1 / layout.PLANNER / "checkpoints").is_dir():
-        a1_models = load_models(a1, which=which)
+    a1_models = source.a1_models()
+    if a1_models is not None:
         add_row("A1 (scene-agnostic tokenizer)",
                 [generate_cases(a1_models, ds, run, config.generate, progress) for run in runs])
     counts = manifest["counts"]
@@ -299,17 +289,10 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
               for a, b in ((SCEMOS, SHUFFLED), (ORACLE, SCEMOS)) if a in per_case and b in per_case}
     goal_head = {}
     if goal_input:  # the first capture's estimate is made before any token is sampled: the same every seed
-        chance = goal_chance(w, cases, notes)
+        chance = goal_chance(source.goal_mean(notes), cases)
         goal_head = case_scores.goal_head_strata(head_goals, ends, chance, strata, int(ev.seed))
 
-    table2 = {}
-    tok_cfg = blocks.model_config(config, "tokenizer", w)
-    table2["SceMoS tokenizer (height map)"] = reconstruction_row(tok_cfg, str(w / layout.TOKENIZER), scenes.sdf,
-                                                                 which=which)
-    if (a1 / layout.TOKENIZER / "tokens").is_dir():
-        a1_cfg = blocks.model_config(config, "a1_tokenizer", w)
-        table2["A1 (scene-agnostic)"] = reconstruction_row(a1_cfg, str(a1 / layout.TOKENIZER), scenes.sdf,
-                                                           which=which)
+    table2 = source.table2(config, scenes.sdf, notes)
 
     report = {
         "dataset": {"root": str(pathlib.Path(root).resolve()), "identity": dataset_identity(root), "name": ds.name,
@@ -321,12 +304,13 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
         "seeds": {"config": int(config.seed), "evaluate": int(ev.seed), "cases": [c["seed"] for c in cases],
                   "paired": len(runs)},
         "commit": git_commit(),
-        "checkpoints": checkpoints_read(w, which),
+        "models": source.description,
+        "checkpoints": source.checkpoints(),
         "mitsuba_variant": select_variant(None),  # what rendered the BEVs (the same pixels on every variant)
         "manifest": {"version": manifest["version"], "hash": manifest["hash"], "num_cases": len(cases),
                      "counts": counts},
         "fps": fps, "table1": rows, "strata": case_scores.stratified(per_case, strata, int(ev.seed)),
         "paired": paired, "goal_head": goal_head, "table2": table2, "notes": notes,
     }
-    write_report(report, pathlib.Path(out) if out else w / layout.REPORT_JSON)
+    write_report(report, pathlib.Path(out))
     return report

@@ -94,7 +94,8 @@ def encode_variables(variables, dtype: str) -> bytes:
     from safetensors.numpy import save
 
     target = _np_dtype(dtype)
-    flat = {k: np.ascontiguousarray(v.astype(target) if np.issubdtype(v.dtype, np.floating) else v)
+    # np.array, not np.ascontiguousarray: that one turns a scalar (a learned temperature) into shape (1,)
+    flat = {k: np.array(v.astype(target) if np.issubdtype(v.dtype, np.floating) else v, order="C")
             for k, v in flatten(variables).items()}
     return save(flat)
 
