@@ -7,10 +7,12 @@ package onto a folder outside `src/` next to the discovered ones. The pretrained
 (`src/scemos_jax/weights/NAME/`, read by `--weights NAME`) ship as package data.
 """
 
-from setuptools import find_packages, setup
+from setuptools import find_namespace_packages, find_packages, setup
 
 setup(
-    packages=find_packages("src") + ["scemos_jax.experiments"],
+    # the release folders are listed as (namespace) packages only so that setuptools ships their data
+    packages=find_packages("src") + ["scemos_jax.experiments"]
+    + find_namespace_packages("src", include=["scemos_jax.weights.*"]),
     package_dir={"": "src", "scemos_jax.experiments": "experiments"},
     package_data={"scemos_jax": ["weights/*/*", "weights/*/a1/*"]},
 )

@@ -108,7 +108,7 @@ def test_float32_export_generates_bit_equal_float16_close(workdir, exported):
     # float16 weights: greedy sampling may flip a near tie, so decode the same tokens and compare poses
     half = _walk(load_exported(exported["float16"], text_encoder=text), teacher=np.asarray(ref.tokens)[None])
     err = np.abs(np.asarray(half.joints) - np.asarray(ref.joints)).max()
-    assert err < 0.05, f"float16 export moved a joint by {err:.3f} m"
+    assert err < 1e-3, f"float16 export moved a joint by {err * 1000:.2f} mm"  # 1.2 µm when written
 
 
 def test_corrupted_file_is_refused_in_one_line(exported, tmp_path, tiny_dataset):

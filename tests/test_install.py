@@ -39,6 +39,10 @@ def installed(tmp_path_factory):
         shutil.copy2(ROOT / name, source / name)
     for name in ("src", "experiments"):
         shutil.copytree(ROOT / name, source / name, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    probe = source / "src" / "scemos_jax" / "weights" / "probe"  # a shipped release (its files' contents do not matter)
+    for rel in ("weights.json", "planner.safetensors", "a1/stats.npz"):
+        (probe / rel).parent.mkdir(parents=True, exist_ok=True)
+        (probe / rel).write_text("{}")
     _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(tmp / "dist"),
           str(source)], cwd=tmp)
     [wheel] = list((tmp / "dist").glob("scemos_jax-*.whl"))
@@ -71,3 +75,13 @@ def test_wheel_ships_the_experiment_configs_and_runs_from_another_folder(install
           "--config.total_steps=2", "--config.log_every=1"], cwd=elsewhere, env=env)
     assert (elsewhere / "w" / "metrics.jsonl").is_file()
     assert any((elsewhere / "w" / "checkpoints").iterdir())
+
+
+def test_wheel_ships_the_weight_releases(installed):
+    env_dir, tmp = installed
+    where = _run([str(env_dir / "bin" / "python"), "-c",
+                  "from scemos_jax.generate.weights import resolve; print(resolve('probe'))"], cwd=tmp)
+    release = pathlib.Path(where.strip())
+    assert str(env_dir) in str(release)
+    assert sorted(str(p.relative_to(release)) for p in release.rglob("*") if p.is_file()) == \
+        ["a1/stats.npz", "planner.safetensors", "weights.json"]
