@@ -146,6 +146,26 @@ def test_export_refuses_to_overwrite_and_above_the_size_cap(workdir, exported, t
     assert json.loads((again / "weights.json").read_text())["dtype"] == "float16"
 
 
+def test_a1_baseline_exports_with_its_flag(workdir, tmp_path):
+    import shutil
+
+    import jax
+
+    assert _export(workdir, tmp_path / "none", "--a1") == 2  # no baseline trained: refused, not skipped
+    w = tmp_path / "W"
+    shutil.copytree(workdir, w)
+    a1 = gw.write_tiny_workdir(w / "baselines" / "a1")
+    assert _export(w, tmp_path / "out", "--a1") == 0
+    info = json.loads((tmp_path / "out" / "weights.json").read_text())
+    assert info["a1"] and {f"a1/{m}.{ext}" for m in MODELS[:3] for ext in ("safetensors", "json")} | {"a1/stats.npz"} \
+        <= set(info["files"])
+    got = load_exported(tmp_path / "out", part="a1", text_encoder=gw.HashedTextEncoder())
+    ref = load_models(a1, text_encoder=gw.HashedTextEncoder())
+    close = jax.tree.map(lambda a, b: np.allclose(a, b, rtol=2e-3, atol=1e-4), got.planner_params,
+                         ref.planner_params)
+    assert all(jax.tree.leaves(close)) and got.weights == str((tmp_path / "out").resolve())
+
+
 def test_weights_by_name_resolve_to_the_shipped_release(exported, monkeypatch, tmp_path):
     import shutil
 
