@@ -69,7 +69,8 @@ def test_manifest_lists_every_file_with_its_size_and_sha256(exported, workdir):
         step, digest = checkpoint_identity(workdir / m)
         assert meta["checkpoint"] == {"which": "latest", "step": step, "digest": digest}
         assert meta["config"] == json.loads((workdir / m / "config.json").read_text())
-        assert meta["dataset"] is not None  # the tiny dataset is here: its identity is recorded
+        assert meta["dataset"]["identity"] is not None  # the tiny dataset is here: its identity is recorded
+    assert info["command"].startswith(f"scemos export-weights --workdir {workdir} --out {folder}")
 
 
 def test_float16_halves_the_float32_export_and_keeps_integers(exported):

@@ -5,6 +5,7 @@ evaluate` read with `--weights DIR`."""
 from __future__ import annotations
 
 import os
+import shlex
 
 NAME = "export-weights"
 HELP = "export the trained models of a pipeline workdir (safetensors, configs, stats, manifest) for --weights"
@@ -60,7 +61,10 @@ def run(args) -> int:
     if total > args.max_mb * 1e6:
         raise ScemosError(f"--out {args.out}: the export would be {total / 1e6:.1f} MB, above --max-mb "
                           f"{args.max_mb:g}; nothing written (a smaller --dtype, or a larger --max-mb)")
-    info = weights.manifest(files, workdir=args.workdir, which=args.checkpoint, dtype=args.dtype)
+    command = ["scemos", NAME, "--workdir", args.workdir, "--out", args.out, "--checkpoint", args.checkpoint,
+               "--dtype", args.dtype] + (["--a1"] if args.a1 else [])
+    info = weights.manifest(files, workdir=args.workdir, which=args.checkpoint, dtype=args.dtype,
+                            command=" ".join(shlex.quote(str(a)) for a in command))
     os.makedirs(args.out, exist_ok=True)
     with folder_safety.folder_lock(args.out):
         weights.write_export(args.out, files, info, previous)

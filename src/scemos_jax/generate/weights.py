@@ -7,7 +7,7 @@ Layout of an exported folder DIR (`scemos export-weights`):
                               "/"-joined keys ("params/encoder/Conv_0/kernel"); floats in the
                               export's dtype, integer and bool leaves as trained
     DIR/<model>.json          {"model", "task", "config" (its config.json), "checkpoint" {"which",
-                              "step", "digest"}, "dtype", "dataset" (identity it trained on), ...}
+                              "step", "digest"}, "dtype", "dataset" {"root", "identity"}, ...}
     DIR/stats.npz             the normalisation statistics (a copy of W/stats.npz)
     DIR/pipeline.json         the pipeline config (its evaluate / generate settings)
     DIR/a1/...                the same for the A1 baseline (tokenizer, planner, refiner, stats.npz)
@@ -22,8 +22,6 @@ from __future__ import annotations
 import hashlib
 import json
 import pathlib
-import shlex
-import sys
 
 import numpy as np
 
@@ -134,15 +132,17 @@ def _models(workdir: pathlib.Path, with_a1: bool) -> list[tuple[str, pathlib.Pat
     return wanted
 
 
-def _dataset(config) -> str | None:
-    """The identity of the dataset a model trained on (None when it is not on this machine)."""
+def _dataset(config) -> dict:
+    """{"root", "identity"} of the dataset a model trained on, its identity (data.cache.dataset_identity)
+    as found at export (None when the dataset is not on this machine)."""
     from scemos_jax.data.cache import dataset_identity
 
     root = str(config.data.get("root", "") or "")
     try:
-        return dataset_identity(root) if root else None
+        identity = dataset_identity(root) if root else None
     except DataError:
-        return None
+        identity = None
+    return {"root": root, "identity": identity}
 
 
 def _goal_mean(config) -> list | None:
@@ -187,7 +187,8 @@ def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", wi
     return files
 
 
-def manifest(files: dict[str, bytes], *, workdir, which: str, dtype: str) -> dict:
+def manifest(files: dict[str, bytes], *, workdir, which: str, dtype: str, command: str) -> dict:
+    """weights.json of an export: `command` the command line that made it."""
     from scemos_jax.evaluate.runner import git_commit
 
     return {"format": FORMAT, "version": VERSION, "dtype": dtype, "checkpoint": which,
@@ -195,7 +196,7 @@ def manifest(files: dict[str, bytes], *, workdir, which: str, dtype: str) -> dic
             "files": {rel: {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
                       for rel, data in sorted(files.items())},
             "total_bytes": sum(len(d) for d in files.values()),
-            "command": " ".join(shlex.quote(a) for a in ["scemos", *sys.argv[1:]]), "commit": git_commit()}
+            "command": command, "commit": git_commit()}
 
 
 def is_export(folder) -> bool:
