@@ -133,6 +133,7 @@ def get_config(arg=None):
         # follows it (docs/decisions.md); the tiny single-model config keeps neither
         c.planner.model.loss.goal_weight = 1.0
         c.planner.model.goal_input = True
+        c.planner.model.goal_widths = (16, 32, 32)  # the head's convs would otherwise dominate the step
         _steps(c.refiner, 200, batch=16)
         _steps(c.evaluator, 200, batch=16)
         c.evaluate.max_cases = 16
