@@ -15,8 +15,8 @@ def add_arguments(parser) -> None:
     from scemos_jax.generate.weights import DTYPES, MAX_MB
 
     parser.add_argument("--workdir", required=True, help="a pipeline workdir (scemos pipeline)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="folder to write (new or empty, or an earlier export "
-                                                                    "with --overwrite)")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="folder to write (new or empty, or an earlier export with --overwrite)")
     parser.add_argument("--checkpoint", choices=("latest", "best"), default="latest",
                         help="each model's newest checkpoint, or its best by validation loss")
     parser.add_argument("--dtype", choices=DTYPES, default="float16",
