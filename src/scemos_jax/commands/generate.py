@@ -113,8 +113,9 @@ def _check_out(args, models, scene_id: str) -> None:
     if os.path.exists(out) and not os.path.isdir(out):
         raise ScemosError(f"--out {out}: is a file; --out names the folder the .npz, .bvh and .mp4 go to")
     data = None if args.scene_mesh else _data_root(args, models)
-    folder_safety.check_apart(out, {"--workdir": models.workdir or None, "--weights": models.weights or None,
-                                    "the dataset": data}, allow_contains=True)
+    folder_safety.check_apart(out, {"--workdir": args.workdir and models.workdir,
+                                    "--weights": args.weights and models.weights, "the dataset": data},
+                              allow_contains=True)
     prefix = os.path.join(out, f"{scene_id}_seed{args.seed}")
     targets = [prefix + ".npz", prefix + ".bvh"] + ([] if args.no_video else [prefix + ".mp4"])
     folder_safety.refuse_overwrite(targets, ours=is_generated_npz(prefix + ".npz"), what="a generated motion",
