@@ -76,3 +76,26 @@ def test_generate_writes_motion_and_bvh(pipeline_run, tmp_path):
     assert joints.ndim == 3 and joints.shape[1:] == (22, 3) and np.isfinite(joints).all()
     assert len(joints) > 24  # written at --out-fps 30 from 10 fps model frames
     assert next(out.glob("*.bvh")).read_text().startswith("HIERARCHY")
+
+
+def test_exported_weights_generate_as_the_trained_workdir(pipeline_run, tmp_path):
+    """The trained run exported in float32: `generate --weights` gives the workdir's motion bit for
+    bit, and `evaluate --weights` scores it on a world of another seed."""
+    data, work = pipeline_run
+    weights = tmp_path / "weights"
+    assert main(["export-weights", "--workdir", str(work), "--out", str(weights), "--dtype", "float32"]) == 0
+    manifest = json.loads((weights / "weights.json").read_text())
+    assert manifest["total_bytes"] < 30e6 and {"tokenizer.safetensors", "planner.safetensors"} <= set(manifest["files"])
+    joints = {}
+    for flag, where in (("--workdir", work), ("--weights", weights)):
+        out = tmp_path / f"out_{flag.strip('-')}"
+        assert main(["generate", flag, str(where), "--data", str(data), "--text", "walk to the bed", "--frames", "16",
+                     "--seed", "2", "--temperature", "0", "--no-video", "--out", str(out)]) == 0
+        joints[flag] = np.load(next(out.glob("*.npz")))["joints"]
+    np.testing.assert_array_equal(joints["--weights"], joints["--workdir"])
+    other = synthesize(str(tmp_path / "other"), num_scenes=3, seed=11, sequences_per_scene=2, workers=1,
+                       progress=False, max_seconds=25.0)
+    report = tmp_path / "eval" / "report.json"
+    assert main(["evaluate", "--weights", str(weights), "--data", str(other), "--out", str(report), "--no-progress",
+                 "--config.evaluate.max_cases=4", "--config.evaluate.seeds=1"]) == 0
+    assert "SceMoS" in json.loads(report.read_text())["table1"]
