@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
 import numpy as np
+from flax import traverse_util
 
 from scemos_jax.errors import DataError
 
@@ -151,17 +152,6 @@ def _flatten(tree: Mapping, prefix: str = "") -> dict[str, tuple[int, ...]]:
     return flat
 
 
-def _unflatten(flat: Mapping[str, np.ndarray]) -> dict:
-    tree: dict = {}
-    for key, value in flat.items():
-        node = tree
-        *parents, leaf = key.split("/")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return tree
-
-
 def map_checkpoint(
     source: str | Path,
     reader: TensorReader,
@@ -215,7 +205,7 @@ def map_checkpoint(
     if problems:
         listing = "\n  ".join(problems)
         raise DataError(f"{source}: checkpoint does not fit the model ({len(problems)} problems):\n  {listing}")
-    return _unflatten(have)
+    return traverse_util.unflatten_dict(dict(have), sep="/")
 
 
 def config_value(config: Mapping, key: str, default=None, *, source: str | Path = "config.json"):

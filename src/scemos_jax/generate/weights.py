@@ -24,6 +24,7 @@ import json
 import pathlib
 
 import numpy as np
+from flax import traverse_util
 
 from scemos_jax import workdir as layout
 from scemos_jax.errors import DataError, ScemosError
@@ -76,17 +77,6 @@ def flatten(tree, prefix: str = "") -> dict[str, np.ndarray]:
     return out
 
 
-def unflatten(flat: dict[str, np.ndarray]) -> dict:
-    tree: dict = {}
-    for key, value in flat.items():
-        *parents, leaf = key.split("/")
-        node = tree
-        for p in parents:
-            node = node.setdefault(p, {})
-        node[leaf] = value
-    return tree
-
-
 def encode_variables(variables, dtype: str) -> bytes:
     """safetensors bytes of `variables`, floating leaves cast to `dtype` (integer and bool kept)."""
     from safetensors.numpy import save
@@ -113,7 +103,7 @@ def decode_variables(data: bytes, path) -> dict:
         arr = np.frombuffer(bytes(spec["data"]), _np_dtype(_FROM_SAFETENSORS[spec["dtype"]])).reshape(spec["shape"])
         flat[key] = arr.astype(np.float32) if np.issubdtype(arr.dtype, np.floating) or arr.dtype.name == "bfloat16" \
             else arr.copy()
-    return unflatten(flat)
+    return traverse_util.unflatten_dict(flat, sep="/")
 
 
 # -------------------------------------------------------------------------------------- export
