@@ -1,7 +1,8 @@
 """Build the models and their loss functions from ml_collections config blocks.
 
 `build_model(kind, config)` builds a model from a whole experiment config (or a bare model
-block). Each builder reads one model block (e.g. `config.model`); missing keys take the paper defaults,
+block). Each builder reads one model block (e.g. `config.model`); missing keys take the model's field defaults
+(docs/models.md lists them and says where each comes from: the paper, or the released code where it is silent),
 unknown keys raise ScemosError (a typo must not silently fall back to a default). The keys are the
 tables in docs/models.md. `build_loss(kind, loss_cfg)` binds a `loss` block's weights.
 """
