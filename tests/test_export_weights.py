@@ -20,7 +20,7 @@ import generate_workdir as gw  # noqa: E402
 from scemos_jax import cli  # noqa: E402
 from scemos_jax.configs import load_config, save_config  # noqa: E402
 from scemos_jax.errors import DataError  # noqa: E402
-from scemos_jax.generate import generate, load_exported, load_models  # noqa: E402
+from scemos_jax.generate import Ablations, generate, load_exported, load_models  # noqa: E402
 from scemos_jax.generate import weights  # noqa: E402
 from scemos_jax.train.checkpoint import checkpoint_identity  # noqa: E402
 
@@ -96,7 +96,7 @@ def _walk(models, teacher=None):
     from test_generate import floor
 
     [m] = generate(models, [floor(boxes=[(1.0, 1.0, 0.4, 0.5)])], ["walk to the sofa"], np.array([[4.0, 4.0]]),
-                   [0.3], frames=12, seed=0, greedy=True, stop_at_end=False, teacher_tokens=teacher)
+                   [0.3], frames=12, seed=0, greedy=True, stop_at_end=False, ablations=Ablations(teacher_tokens=teacher))
     return m
 
 

@@ -15,7 +15,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).parent))
 import generate_workdir as gw  # noqa: E402
 
 from scemos_jax.errors import DataError, ScemosError  # noqa: E402
-from scemos_jax.generate import generate, load_models  # noqa: E402
+from scemos_jax.generate import Ablations, generate, load_models  # noqa: E402
 from scemos_jax.generate.loop import integrate  # noqa: E402
 from scemos_jax.generate.sampling import guided_logits, top_k_filter  # noqa: E402
 from scemos_jax.generate.sensing import BatchHeightMaps  # noqa: E402
@@ -262,20 +262,20 @@ def test_load_models_names_what_is_missing(tmp_path, workdir):
 
 def test_ground_truth_ablation_needs_poses(models, room):
     with pytest.raises(ScemosError, match="ground_truth_poses"):
-        generate(models, [room], TEXTS, STARTS[:1], YAWS[:1], scene_source="ground_truth")
+        generate(models, [room], TEXTS, STARTS[:1], YAWS[:1], ablations=Ablations(scene_source="ground_truth"))
 
 
 def test_bev_scenes_plan_from_another_scene_but_maps_come_from_the_own_one(models, room):
     # A smaller, fuller room (another BEV view) with a platform under the start.
     other = floor(size=5.0, boxes=[(STARTS[0, 0], STARTS[0, 1], 0.8, 0.3), (1.5, 1.5, 1.0, 1.5), (1.0, 4.0, 0.5, 1.2)])
     [own] = run(models, [room], temperature=1e-4)
-    [shuffled] = run(models, [room], temperature=1e-4, bev_scenes=[other])
+    [shuffled] = run(models, [room], temperature=1e-4, ablations=Ablations(bev_scenes=[other]))
     # The planner saw the other scene's BEV, aimed at this motion's own start.
     cond = _full_forward_logits(models, shuffled, other)
     uncond = _full_forward_logits(models, shuffled, other, drop=True)
     guided = np.asarray(guided_logits(cond, uncond, 2.0))
     np.testing.assert_array_equal(shuffled.tokens[: FRAMES // 8], guided[:, : models.codebook_size].argmax(-1))
-    sampled = run(models, [room], bev_scenes=[other])[0]  # temperature 1: the BEV moves the draws
+    sampled = run(models, [room], ablations=Ablations(bev_scenes=[other]))[0]  # temperature 1: the BEV moves the draws
     assert not np.array_equal(sampled.tokens, run(models, [room])[0].tokens)
     # The decoder's maps are still the motion's own scene at its generated roots, not the other's.
     poses = shuffled.map_poses
@@ -283,14 +283,14 @@ def test_bev_scenes_plan_from_another_scene_but_maps_come_from_the_own_one(model
     theirs = HeightMapSampler(other, models.grid, models.radius, models.ceiling_cut).sample(poses[:, :2], poses[:, 2])
     np.testing.assert_allclose(shuffled.heightmaps, mine, atol=1e-6)
     assert theirs[0].max() > 0.29 and shuffled.heightmaps[0].max() < 1e-6
-    [same] = run(models, [room], temperature=1e-4, bev_scenes=[room])
+    [same] = run(models, [room], temperature=1e-4, ablations=Ablations(bev_scenes=[room]))
     np.testing.assert_array_equal(same.tokens, own.tokens)
     with pytest.raises(ScemosError, match="bev_scenes"):
-        run(models, [room], bev_scenes=[room, other])
+        run(models, [room], ablations=Ablations(bev_scenes=[room, other]))
 
 
 def test_whole_window_decoding_gives_the_streamed_motion(models, room, motions):
-    [m] = run(models, [room], no_stream=True)  # the benchmark's comparison: a whole window decoded per token
+    [m] = run(models, [room], ablations=Ablations(no_stream=True))  # the benchmark's comparison: a whole window decoded per token
     np.testing.assert_array_equal(m.tokens, motions[0].tokens)
     np.testing.assert_allclose(m.features, motions[0].features, rtol=1e-4, atol=1e-4)
 
@@ -322,7 +322,7 @@ def test_evaluation_runs_the_shuffled_row_through_bev_scenes(models, room, monke
     assert rendered_from and all(s is other for s in rendered_from)
     rendered_from.clear()
     [direct] = generate(models, [room], [TEXTS], STARTS[:1], YAWS[:1], frames=FRAMES, seed=0, cfg_scale=2.0,
-                        bev_scenes=[other])
+                        ablations=Ablations(bev_scenes=[other]))
     np.testing.assert_allclose(shuffled, direct.joints[:FRAMES], atol=1e-6)
     rendered_from.clear()
     runner.generate_cases(models, ds, [case], gen_cfg, progress=False)

@@ -20,7 +20,7 @@ from test_generate import floor  # noqa: E402
 
 from scemos_jax.data.planner_samples import span_goal  # noqa: E402
 from scemos_jax.errors import ScemosError  # noqa: E402
-from scemos_jax.generate import generate, goals, load_models, sensing  # noqa: E402
+from scemos_jax.generate import Ablations, generate, goals, load_models, sensing  # noqa: E402
 from scemos_jax.generate.sampling import guided_logits  # noqa: E402
 
 FRAMES = 40  # 10 tokens: two BEV captures of the tiny planner (data.bev_stride = 5)
@@ -100,7 +100,7 @@ def test_the_oracle_goal_reaches_the_conditional_rows_only(models, room):
                                           jnp.asarray(_first_chunk_logits(models, room, far, lf[1], True)), 2.0))
     np.testing.assert_array_equal(far.tokens[:n], guided_far[:, :k].argmax(-1))
     # the planner re-running its prefix per token (no cache) is given the same goal
-    np.testing.assert_array_equal(run(models, room, goal_targets=TARGETS[0], no_cache=True).tokens, near.tokens)
+    np.testing.assert_array_equal(run(models, room, goal_targets=TARGETS[0], ablations=Ablations(no_cache=True)).tokens, near.tokens)
 
 
 def test_each_capture_gets_the_goal_in_the_current_body_frame(models, room, monkeypatch):
@@ -134,7 +134,7 @@ def test_the_goal_head_reads_each_captures_own_bev(models, room, monkeypatch):
         return image
 
     monkeypatch.setattr(sensing.BevRenderers, "render", spy)
-    m = run(models, room, bev_scenes=[other])  # the shuffled-BEV row: the head reads the other room
+    m = run(models, room, ablations=Ablations(bev_scenes=[other]))  # the shuffled-BEV row: the head reads the other room
     assert len(captures) == 2 and all(scene is other for scene, _, _ in captures)
     text, mask = models.text_encoder.encode([TEXT], max_length=models.text_len)
     locate = jax.jit(lambda p, t, k, v: models.planner.apply({"params": p}, t, k, v, method="locate"))

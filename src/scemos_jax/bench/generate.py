@@ -70,7 +70,7 @@ def planner_weights_floor_s(planner_params, rows: int, tokens: int, repeats: int
 
 def run(args) -> list[dict]:
     from scemos_jax.bench.sensing import bench_room
-    from scemos_jax.generate import generate
+    from scemos_jax.generate import Ablations, generate
     from scemos_jax.bench._random_models import random_models
 
     variant = _variant(getattr(args, "config", None))
@@ -81,7 +81,8 @@ def run(args) -> list[dict]:
     common = dict(frames=FRAMES, seed=0, stop_at_end=False)
 
     def one(no_cache=False, no_stream=False):
-        return generate(models, [room], [TEXT], start, yaw, no_cache=no_cache, no_stream=no_stream, **common)[0].timing
+        return generate(models, [room], [TEXT], start, yaw, ablations=Ablations(no_cache=no_cache, no_stream=no_stream),
+                        **common)[0].timing
 
     wall, timing = _best(one, repeats)
     _, timing_nc = _best(lambda: one(no_cache=True), max(1, repeats // 2))

@@ -107,7 +107,7 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
     per case the tokens to decode instead of the planner's samples (teacher_cases); `goals`, per
     case the world (x, z) goal of a goal-input planner (the oracle row); `first_goals`, when a list,
     receives the world (x, z) goal each motion was given at its first capture."""
-    from scemos_jax.generate import generate
+    from scemos_jax.generate import Ablations, generate
 
     batch = max(1, int(gen_cfg.get("batch", 8)))
     out = []
@@ -120,12 +120,14 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
                       cfg_scale=float(gen_cfg.cfg_scale), temperature=float(gen_cfg.temperature),
                       top_k=int(gen_cfg.top_k), greedy=bool(gen_cfg.greedy),
                       bev_every=int(gen_cfg.bev_every) or None)
+        ablations = {}
         if bev_scenes is not None:
-            kwargs["bev_scenes"] = [ds.scene(bev_scenes[b0 + i]) for i in range(len(group))]
+            ablations["bev_scenes"] = [ds.scene(bev_scenes[b0 + i]) for i in range(len(group))]
         if teacher is not None:
             rows = teacher[b0:b0 + batch]
             n = max(len(t) for t in rows)
-            kwargs["teacher_tokens"] = np.stack([np.pad(t, (0, n - len(t)), mode="edge") for t in rows])
+            ablations["teacher_tokens"] = np.stack([np.pad(t, (0, n - len(t)), mode="edge") for t in rows])
+        kwargs["ablations"] = Ablations(**ablations)
         if goals is not None:
             kwargs["goal_targets"] = np.asarray(goals[b0:b0 + batch], np.float64)
         motions = generate(models, scenes, [c["instructions"] for c in group], **kwargs)

@@ -61,21 +61,43 @@ class GeneratedMotion:
     goal_frames: np.ndarray
 
 
-_LOOPS: dict = {}  # compiled loops, so repeated calls with the same shapes never recompile
-_MAX_LOOPS = 8
+@dataclasses.dataclass(frozen=True)
+class Ablations:
+    """The evaluation's and the benchmarks' switches of `generate`; the defaults are what a user gets.
+
+    scene_source="ground_truth" reads token t's height map at ground_truth_poses (B, n, 3) (x, z,
+    yaw) instead of the generated root; teacher_tokens (B, n) replace the planner's samples (the
+    "teacher-forced GT tokens" row); bev_scenes (B scenes) renders motion b's BEVs from bev_scenes[b]
+    instead of its own scene, aimed at motion b's own (current) root, while its height maps still
+    come from scenes[b] (the "SceMoS, BEV shuffled" row). For timing comparisons only (same
+    results): no_cache re-runs the planner's prefix per token, no_stream decodes the whole window
+    per token.
+    """
+
+    scene_source: str = "generated"
+    ground_truth_poses: Any = None
+    teacher_tokens: Any = None
+    bev_scenes: Sequence[Any] | None = None
+    no_cache: bool = False
+    no_stream: bool = False
+
+
+_MAX_LOOPS = 8  # compiled loops kept per Models
 
 
 def get_loop(models: Any, sampling: Sampling, batch: int, bev_every: int | None, no_cache: bool,
              no_stream: bool = False) -> RecursiveLoop:
-    """The compiled loop for (models, batch, static sampling choices, bev_every, no_cache, no_stream)."""
+    """The compiled loop for (batch, static sampling choices, bev_every, no_cache, no_stream), kept
+    in `models.compiled` so repeated calls with the same shapes never recompile."""
     bev_every = int(bev_every or models.bev_every)
-    key = (id(models), static_key(sampling), int(batch), bev_every, bool(no_cache), bool(no_stream))
-    if key not in _LOOPS or _LOOPS[key].m is not models:
-        if len(_LOOPS) >= _MAX_LOOPS:
-            _LOOPS.pop(next(iter(_LOOPS)))
-        _LOOPS[key] = RecursiveLoop(models, sampling, batch, bev_every=bev_every, no_cache=no_cache,
-                                    no_stream=no_stream)
-    return _LOOPS[key]
+    loops = models.compiled.setdefault("loops", {})
+    key = (static_key(sampling), int(batch), bev_every, bool(no_cache), bool(no_stream))
+    if key not in loops or loops[key].m is not models:  # a dataclasses.replace copy shares the dict
+        if len(loops) >= _MAX_LOOPS:
+            loops.pop(next(iter(loops)))
+        loops[key] = RecursiveLoop(models, sampling, batch, bev_every=bev_every, no_cache=no_cache,
+                                   no_stream=no_stream)
+    return loops[key]
 
 
 def _distinct(scenes: list) -> tuple[list, list[int]]:
@@ -126,42 +148,33 @@ def _refine(models: Any, features: list[np.ndarray], length: int) -> list[np.nda
     return [with_trajectory(s, traj[i, :len(s), 0], traj[i, :len(s), 1:3]) for i, s in enumerate(si)]
 
 
-_REFINERS: dict = {}
-
-
 def _refiner_fn(models: Any):
-    held = _REFINERS.get(id(models))
+    held = models.compiled.get("refiner")
     if held is None or held[0] is not models:
-        _REFINERS.clear()
         fn = jax.jit(lambda p, x: models.refiner.apply({"params": p}, x))
-        held = _REFINERS[id(models)] = (models, fn, jax.device_put(models.refiner_params))
+        held = models.compiled["refiner"] = (models, fn, jax.device_put(models.refiner_params))
     return held[1], held[2]
 
 
 def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None, yaws: Any = None, *,
              frames: int = 80, cfg_scale: float | None = None, seed: int = 0, temperature: float | None = None,
              top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
-             stop_at_end: bool = True, refine: bool = True, scene_source: str = "generated",
-             ground_truth_poses: Any = None, teacher_tokens: Any = None, no_cache: bool = False,
-             no_stream: bool = False, bev_scenes: Sequence[Any] | None = None, goal_targets: Any = None,
-             progress: bool = False) -> list[GeneratedMotion]:
+             stop_at_end: bool = True, refine: bool = True, goal_targets: Any = None, progress: bool = False,
+             ablations: Ablations | None = None) -> list[GeneratedMotion]:
     """Generate one motion per scene (B = len(scenes)) in one batched loop.
 
     texts: a string, a list of B strings, or B lists of chained instructions. starts: (B, 2) world
     (x, z) metres or None (a free spot); yaws: (B,) radians or None. frames: the budget in model
     frames (rounded up to whole tokens); a motion is shorter when its last instruction ends (END)
     first, unless stop_at_end=False. cfg_scale / temperature / top_k default to the planner
-    config's `sampling` block. Ablations (evaluation only): scene_source="ground_truth" reads token
-    t's map at ground_truth_poses (B, n, 3) (x, z, yaw) instead of the generated root;
-    teacher_tokens (B, n) replaces the planner's samples; refine=False keeps the decoded root;
-    bev_scenes (B scenes) renders motion b's BEVs from bev_scenes[b] instead of its own scene, aimed
-    at motion b's own (current) root, while its height maps still come from scenes[b] (the
-    "SceMoS, BEV shuffled" row of the evaluation); goal_targets (B, 2) world (x, z) metres: the
-    goal a goal-input planner (model.goal_input) is given at every BEV capture, in the body frame
-    of the pose there, instead of its goal head's estimate (the "SceMoS, oracle goal" row;
-    generate/goals.py). For timing comparisons only: no_cache re-runs
-    the planner's prefix per token, no_stream decodes the whole window per token (same results).
+    config's `sampling` block. refine=False keeps the decoded root. goal_targets (B, 2) world
+    (x, z) metres: where to go, for a goal-input planner (model.goal_input), given at every BEV
+    capture in the body frame of the pose there instead of its goal head's estimate (the "SceMoS,
+    oracle goal" row of the evaluation; generate/goals.py). ablations: the evaluation's and the
+    benchmarks' switches (`Ablations`).
     """
+    ab = ablations or Ablations()
+    scene_source, ground_truth_poses, bev_scenes = ab.scene_source, ab.ground_truth_poses, ab.bev_scenes
     t_all = time.perf_counter()
     scenes = list(scenes)
     b = len(scenes)
@@ -215,14 +228,14 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
                if uses_maps else None)
     renderers = BevRenderers(bev_distinct, models.bev_size, models.ceiling_cut, models.bev_view, models.bev_extent)
     encode_bev = None if models.image_encoder is None else models.image_encoder.encode
-    loop = get_loop(models, sampling, b, bev_every, no_cache, no_stream)
+    loop = get_loop(models, sampling, b, bev_every, ab.no_cache, ab.no_stream)
     try:
         result = loop.run(texts=encoded, heights=heights,
                           render_bev=lambda i, xz, yaw: renderers.render(bev_of[i], xz, yaw, seed=BEV_SEED),
                           encode_bev=encode_bev, starts=start_xz, yaws=start_yaw, n_tokens=n_tokens, seed=seed,
                           sampling=sampling, stop_at_end=stop_at_end,
                           map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),
-                          forced_tokens=None if teacher_tokens is None else np.asarray(teacher_tokens, np.int32),
+                          forced_tokens=None if ab.teacher_tokens is None else np.asarray(ab.teacher_tokens, np.int32),
                           goal_targets=targets, progress=progress)
     finally:
         if heights is not None:

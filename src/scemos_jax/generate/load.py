@@ -64,6 +64,8 @@ class Models:
     encoders: dict = dataclasses.field(default_factory=dict)
     workdir: str = ""  # the pipeline workdir read, or "" for exported weights
     weights: str = ""  # the exported folder read (load_exported), or ""
+    # compiled loops and refiner (generate/api.py), owned here so they live and die with these models
+    compiled: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     @property
     def codebook_size(self) -> int:
