@@ -53,6 +53,9 @@ def get_config(arg=None):
     c = ml_collections.ConfigDict()
     c.variant = variant
     c.seed = 0
+    # Which checkpoint of each model the later stages read (tokenize, the planner and refiner's tokens,
+    # evaluate): "latest", or "best" by validation loss (needs eval_every > 0 in the model blocks).
+    c.checkpoint = "latest"
 
     c.data = ml_collections.ConfigDict()
     c.data.root = ""  # the dataset folder: --config.data.root=DATA
@@ -95,6 +98,7 @@ def get_config(arg=None):
     c.evaluate.teacher_forced = True  # the "teacher-forced GT tokens" row: the decoder and refiner's ceiling
     c.evaluate.shuffled_bev = True  # the "SceMoS, BEV shuffled across cases" row
     c.evaluate.without_refiner = True  # the "SceMoS without refiner" row (same samples, decoded root kept)
+    c.evaluate.oracle_goal = True  # the "SceMoS, oracle goal" row, for a planner with a goal input
     c.evaluate.voxel = 0.02  # metres: the penetration grid (TRUMANS ships 2 cm voxels)
 
     # Optional baselines: A1 = the scene-agnostic tokenizer (scene.repr = none) with its own
@@ -125,6 +129,11 @@ def get_config(arg=None):
         c.planner.model.width = 64
         c.planner.model.num_heads = 4
         c.planner.optimizer.lr = 5e-4
+        # the method's point: the goal head reads where to go off the overhead view, the plan
+        # follows it (docs/decisions.md); the tiny single-model config keeps neither
+        c.planner.model.loss.goal_weight = 1.0
+        c.planner.model.goal_input = True
+        c.planner.model.goal_widths = (16, 32, 32)  # the head's convs would otherwise dominate the step
         _steps(c.refiner, 200, batch=16)
         _steps(c.evaluator, 200, batch=16)
         c.evaluate.max_cases = 16

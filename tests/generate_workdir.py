@@ -13,7 +13,7 @@ from scemos_jax.bench._random_batches import random_batch, random_data
 from scemos_jax.bench._random_models import random_variables
 from scemos_jax.configs import config_to_json, load_config, save_config
 from scemos_jax.motion import compute_stats, features_from_joints, save_stats
-from scemos_jax.train.checkpoint import Checkpointer
+from scemos_jax.train.checkpoint import BEST_FOLDER, Checkpointer
 from scemos_jax.train.optim import make_optimizer
 from scemos_jax.train.state import create_state
 from scemos_jax.train.tasks import get_task
@@ -22,19 +22,24 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 TEXT_DIM = 384  # MiniLM's width: the CLI's text encoder
 
 
-def tiny_configs(data_root: str = ""):
+GOAL_PLANNER = ("--config.model.goal_input=true", "--config.model.loss.goal_weight=1.0")  # goal input + head
+
+
+def tiny_configs(data_root: str = "", planner_overrides=()):
     """Tiny configs of the three models, agreeing on the codebook and the text width."""
     common = [f"--config.data.root={data_root}"] if data_root else []
     vq = load_config(str(ROOT / "experiments/vqvae.py:tiny"), common)
-    pl = load_config(str(ROOT / "experiments/planner.py:tiny"), common + [f"--config.encoders.text_dim={TEXT_DIM}"])
+    pl = load_config(str(ROOT / "experiments/planner.py:tiny"),
+                     common + [f"--config.encoders.text_dim={TEXT_DIM}", *planner_overrides])
     rf = load_config(str(ROOT / "experiments/refiner.py:tiny"), common)
     assert int(pl.model.codebook_size) == int(vq.model.codebook_size)
     return {"tokenizer": vq, "planner": pl, "refiner": rf}
 
 
-def write_train_workdir(config, workdir: pathlib.Path, seed: int, steps=(0,)) -> list:
+def write_train_workdir(config, workdir: pathlib.Path, seed: int, steps=(0,), best: int | None = None) -> list:
     """config.json + a checkpoint of random variables at each of `steps` (the parameters shifted by
-    the step, so each differs), as `scemos train` lays them out. Returns the saved states."""
+    the step, so each differs), as `scemos train` lays them out; `best`, one of `steps`, is also kept
+    in checkpoints_best/ as a validating run keeps its best. Returns the saved states."""
     task = get_task(config, data=random_data({}, seed))
     batch = random_batch(task.batch_spec, 2, np.random.default_rng(seed))
     abstract = jax.eval_shape(task.init_variables, jax.random.PRNGKey(seed), batch)
@@ -49,6 +54,10 @@ def write_train_workdir(config, workdir: pathlib.Path, seed: int, steps=(0,)) ->
         saved.append(state.replace(step=np.int32(step), params=params))
         ckpt.save(saved[-1], task.make_data(config, 2, 0, 1), config_to_json(config))
     ckpt.close()
+    if best is not None:
+        ckpt = Checkpointer(workdir, 1, folder=BEST_FOLDER)
+        ckpt.save(saved[list(steps).index(best)], task.make_data(config, 2, 0, 1), config_to_json(config))
+        ckpt.close()
     return saved
 
 
@@ -60,9 +69,10 @@ def walking_stats():
     return compute_stats([features_from_joints(w, 10.0)[0] for w in walks])
 
 
-def write_tiny_workdir(path, data_root: str = "") -> pathlib.Path:
+def write_tiny_workdir(path, data_root: str = "", planner_overrides=()) -> pathlib.Path:
+    """planner_overrides: e.g. GOAL_PLANNER (a planner with a goal input and a goal head)."""
     root = pathlib.Path(path)
-    for i, (name, config) in enumerate(tiny_configs(data_root).items()):
+    for i, (name, config) in enumerate(tiny_configs(data_root, planner_overrides).items()):
         write_train_workdir(config, root / name, seed=i)
     save_stats(root / "stats.npz", walking_stats())
     return root

@@ -5,11 +5,11 @@ checkpoint restores in one process. Plus the flag checks and the pipeline's one-
 
 The layout that makes the runs comparable: each host reads its own shard of the records
 (`records[i::2]`, shuffled on its own), so in general the two runs see the same records in other
-batches. Here the train split has exactly `batch_size` windows (6, one per `window_stride`-sized
-tail), so every batch of either run is the whole split, in some order; the losses are means over
-rows and the codebook's EMA update sums over them, so order only moves the last float bits. The
-one thing that depends on row order, the dead-code reset (which picks random rows), is switched off
-with `model.dead_fraction = 0`.
+batches. Here the train split has exactly `batch_size` windows (6: with `window_stride` 1000 each
+of its three long sequences gives its first and its last window), so every batch of either run is
+the whole split, in some order; the losses are means over rows and the codebook's EMA update sums
+over them, so order only moves the last float bits. The one thing that depends on row order, the
+dead-code reset (which picks random rows), is switched off with `model.dead_fraction = 0`.
 """
 
 from __future__ import annotations
@@ -46,8 +46,13 @@ SCEMOS = ("import sys; sys.modules['torch'] = None; from scemos_jax.train import
 def dataset(tmp_path_factory):
     from scemos_jax.features.prepare import prepare
 
+    from scemos_jax.train import input_pipeline
+
     root = write_long_dataset(tmp_path_factory.mktemp("multiprocess") / "long")
-    prepare(tiny_config("vqvae", root, *OVERRIDES), workers=1, progress=False, log=lambda _: None)
+    config = tiny_config("vqvae", root, *OVERRIDES)
+    prepare(config, workers=1, progress=False, log=lambda _: None)
+    records, _ = input_pipeline.make_source(config, "vqvae", "train")
+    assert len(records) == config.batch_size == 6  # the layout the comparison rests on (module docstring)
     return root
 
 
@@ -89,20 +94,19 @@ def test_two_processes_of_scemos_train_match_one_and_restore_in_one(dataset, tmp
     assert one_proc[-1]["loss"] < one_proc[0]["loss"]  # it trained
 
     # (b) The two-process checkpoint (one data-stream file per process) restores in this one
-    # process with plain orbax, given a one-device target (as every reader of a trained model
-    # gives one), and holds the parameters the one-process run ended with.
+    # process through the reader every later stage uses, and holds the parameters the one-process
+    # run ended with.
     import jax
-    import orbax.checkpoint as ocp
+
+    from scemos_jax.train.checkpoint import restore_model
 
     step_dir = multi / "checkpoints" / str(STEPS)
     assert sorted(p.name for p in (step_dir / "data").glob("process_*.json")) == [
         "process_0-of-2.json", "process_1-of-2.json"]
-    checkpointer = ocp.StandardCheckpointer()
-    one_state = checkpointer.restore(single / "checkpoints" / str(STEPS) / "state")
-    two_state = checkpointer.restore(step_dir / "state", jax.tree.map(ocp.utils.to_shape_dtype_struct, one_state))
-    assert int(two_state["step"]) == STEPS
-    two_leaves = jax.tree_util.tree_leaves_with_path(two_state["params"])
-    one_leaves = dict(jax.tree_util.tree_leaves_with_path(one_state["params"]))
+    _, two_vars = restore_model(multi, expected_task="vqvae")  # checks the state's digest too
+    _, one_vars = restore_model(single, expected_task="vqvae")
+    two_leaves = jax.tree_util.tree_leaves_with_path(two_vars["params"])
+    one_leaves = dict(jax.tree_util.tree_leaves_with_path(one_vars["params"]))
     assert len(two_leaves) == len(one_leaves) > 0
     for path, leaf in two_leaves:
         np.testing.assert_allclose(np.asarray(leaf), np.asarray(one_leaves[path]), rtol=1e-3, atol=1e-5,
@@ -114,6 +118,52 @@ def test_two_processes_of_scemos_train_match_one_and_restore_in_one(dataset, tmp
 
     with pytest.raises(ScemosError, match=r"saved by 2 processes, resumed by 1; resume it with 2"):
         Checkpointer(multi, 2).resume(None, None)
+
+
+UNEVEN_VALIDATION = f"""
+import argparse, dataclasses, sys
+sys.modules.setdefault("torch", None)
+sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r})
+import numpy as np, train_toy
+from scemos_jax.train import distributed
+parser = argparse.ArgumentParser()
+parser.add_argument("workdir")
+distributed.add_arguments(parser)
+args = parser.parse_args()
+distributed.initialize(args)
+from scemos_jax.train.loop import train
+train_toy.skip_plots()
+
+def eval_data(config, local, index, count):
+    rng = np.random.default_rng(index)
+    for _ in range(3 if index == 0 else 2):  # the hosts' val shards differ by one full batch
+        yield {{"x": rng.standard_normal((local, train_toy.IN_DIM)).astype(np.float32),
+               "y": rng.standard_normal((local, train_toy.OUT_DIM)).astype(np.float32),
+               "weight": np.ones(local, np.float32)}}
+
+config = train_toy.toy_config(total_steps=4, checkpoint_every=4, eval_every=2, eval_batches=8)
+train(config, args.workdir, dataclasses.replace(train_toy.make_task(config), make_eval_data=eval_data), progress=False)
+"""
+
+
+@pytest.mark.multiprocess
+@pytest.mark.slow
+def test_validation_with_uneven_host_shards_evaluates_as_many_batches_on_every_process(tmp_path):
+    # Each process evaluating its own number of batches would leave one waiting in a collective
+    # the other never joins: the run hangs (killed here at the timeout).
+    coordinator = f"127.0.0.1:{_free_port()}"
+    procs = [subprocess.Popen([sys.executable, "-c", UNEVEN_VALIDATION, str(tmp_path / "w"), "--coordinator",
+                               coordinator, "--num-processes", "2", "--process-id", str(i)],
+                              env=train_toy.subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for i in range(2)]
+    try:
+        outputs = [p.communicate(timeout=240) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    for p, (_, err) in zip(procs, outputs):
+        assert p.returncode == 0, err[-3000:]
+    assert [r["step"] for r in read_metrics(tmp_path / "w") if "val_loss" in r] == [2, 4]
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -1,5 +1,5 @@
 """Write the evaluation report: report.json (every number) and report.md (the tables: Table 1, the
-strata with their 95 % intervals, the paired difference, Table 2)."""
+strata with their 95 % intervals, the paired differences, the goal head's error, Table 2)."""
 
 from __future__ import annotations
 
@@ -68,6 +68,20 @@ def _strata(report: dict) -> list[str]:
     return lines + [""]
 
 
+def _goal_head(report: dict) -> list[str]:
+    if not report.get("goal_head"):
+        return []
+    lines = ["## Goal head at the first capture", "",
+             "Metres between the goal head's world estimate (from the case's first BEV and text, before any "
+             "token) and the true end of the annotation, against chance (the train split's mean goal placed at "
+             "the start); value [95 % bootstrap interval].", "",
+             "| stratum | cases | head m ↓ | chance m | head − chance m ↓ |", "|---|---|---|---|---|"]
+    for name, cell in report["goal_head"].items():
+        cells = [_interval(cell.get(k, {})) for k in ("head_m", "chance_m", "head_minus_chance_m")]
+        lines.append(f"| {name} | {cell['head_m'].get('cases', 0)} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def markdown(report: dict) -> str:
     enc = report["encoders"]
     lines = ["# Evaluation report", "",
@@ -76,8 +90,12 @@ def markdown(report: dict) -> str:
              f"(manifest v{report['manifest']['version']}, `{report['manifest']['hash'][:12]}`), "
              f"{report['fps']:g} fps. Commit `{report.get('commit') or 'unknown'}`.", "",
              f"Encoders: text `{enc['text']['name']}` (pretrained: {enc['text']['pretrained']}), "
-             f"BEV `{enc['bev']['name']}` (pretrained: {enc['bev']['pretrained']}).", "",
-             "## Table 1: generation on the test split", ""]
+             f"BEV `{enc['bev']['name']}` (pretrained: {enc['bev']['pretrained']}).", ""]
+    read = report.get("checkpoints")
+    if read:
+        lines += [f"Checkpoints ({read['which']}): " + ", ".join(f"{k} `{v}`" for k, v in read.items() if k != "which")
+                  + ".", ""]
+    lines += ["## Table 1: generation on the test split", ""]
     lines += _table(report["table1"], TABLE1)
     lines += ["", "The ground-truth row's FID is between its two halves (even / odd cases): the sampling noise "
               "floor. Sampled rows: the first seed. Definitions: docs/metrics.md.", ""]
@@ -87,6 +105,7 @@ def markdown(report: dict) -> str:
         lines += ["", "R-precision in pools of 32 cases (each case's first instruction); MultiModality over the "
                   "paired seeds of a case ('–' with one seed).", ""]
     lines += _strata(report)
+    lines += _goal_head(report)
     lines += ["## Table 2: tokenizer reconstruction (test split)", ""]
     lines += _table(report["table2"], TABLE2)
     if report.get("notes"):

@@ -4,11 +4,17 @@ Rows of Table 1: "SceMoS" (W's models, scene read online from the generated moti
 without refiner" (the same samples with the decoded root velocities kept), "ground truth" (the
 test motion of each case: the reference row), "teacher-forced GT tokens" (the decoder and refiner
 fed the tokenizer's codes of the test motion: their ceiling on the same cases), "A1" (the
-scene-agnostic baseline, when W/baselines/a1 is trained) and "SceMoS, BEV shuffled" (each case
-planned with another case's BEV). The sampled rows run `evaluate.seeds` times (paired seeds);
+scene-agnostic baseline, when W/baselines/a1 is trained), "SceMoS, BEV shuffled" (each case
+planned with another case's BEV) and, for a planner with a goal input, "SceMoS, oracle goal" (the
+same planner told the true end of the case's annotation instead of its goal head's estimate;
+`goal_head` reports that head's error at the first capture against chance). The sampled rows run `evaluate.seeds` times (paired seeds);
 Table 1 holds the first, the strata (navigation, at target, in place) all of them, with bootstrap
 intervals and the paired difference SceMoS − shuffled BEV. Table 2: reconstruction of each
-trained tokenizer.
+trained tokenizer. The models (and the tokenizer's tokens) are read at the checkpoint `which` names
+("latest" or "best"); the evaluator, the yardstick of FID and the text-to-motion metrics, always at its
+newest, so reports of either choice share one scale. The report records every checkpoint read.
+The models come from a source (evaluate/sources.py): a pipeline workdir, or exported weights
+(`evaluate_exported`: no stored tokens, so no teacher-forced row and no Table 2).
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from scemos_jax.evaluate import case_scores, metrics, text_motion
-from scemos_jax.evaluate.cases import contact_spec, goal_spec, on_target_spec
+from scemos_jax.evaluate.cases import annotation_end, contact_spec, goal_spec, on_target_spec
 from scemos_jax.evaluate.manifest import manifest_for
 from scemos_jax.evaluate.report import write_report
 from scemos_jax import workdir as layout
@@ -30,6 +36,7 @@ from scemos_jax.scene.mitsuba_variant import select_variant
 TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reach", "on_target",
                   "penetration_mean_cm", "penetration_max_cm", "collision_share")
 SCEMOS, SHUFFLED, TEACHER = "SceMoS", "SceMoS, BEV shuffled", "teacher-forced GT tokens"
+ORACLE = "SceMoS, oracle goal"
 
 
 class SceneCache:
@@ -92,12 +99,15 @@ def teacher_cases(ds, cases: list, store, fps: float, frames_per_token: int) -> 
 
 
 def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=None,
-                   unrefined: list | None = None, teacher: list | None = None) -> list[np.ndarray]:
+                   unrefined: list | None = None, teacher: list | None = None, goals: list | None = None,
+                   first_goals: list | None = None) -> list[np.ndarray]:
     """Generated world joints (T, 22, 3) per case, in batches of gen_cfg.batch; a batch's sampling
     seed is the seed of its first case, its frame budget the longest case's. `unrefined`, when a
     list, receives the same motions before the refiner replaced their root velocities; `teacher`,
-    per case the tokens to decode instead of the planner's samples (teacher_cases)."""
-    from scemos_jax.generate import generate
+    per case the tokens to decode instead of the planner's samples (teacher_cases); `goals`, per
+    case the world (x, z) goal of a goal-input planner (the oracle row); `first_goals`, when a list,
+    receives the world (x, z) goal each motion was given at its first capture."""
+    from scemos_jax.generate import Ablations, generate
 
     batch = max(1, int(gen_cfg.get("batch", 8)))
     out = []
@@ -110,13 +120,19 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
                       cfg_scale=float(gen_cfg.cfg_scale), temperature=float(gen_cfg.temperature),
                       top_k=int(gen_cfg.top_k), greedy=bool(gen_cfg.greedy),
                       bev_every=int(gen_cfg.bev_every) or None)
+        ablations = {}
         if bev_scenes is not None:
-            kwargs["bev_scenes"] = [ds.scene(bev_scenes[b0 + i]) for i in range(len(group))]
+            ablations["bev_scenes"] = [ds.scene(bev_scenes[b0 + i]) for i in range(len(group))]
         if teacher is not None:
             rows = teacher[b0:b0 + batch]
             n = max(len(t) for t in rows)
-            kwargs["teacher_tokens"] = np.stack([np.pad(t, (0, n - len(t)), mode="edge") for t in rows])
+            ablations["teacher_tokens"] = np.stack([np.pad(t, (0, n - len(t)), mode="edge") for t in rows])
+        kwargs["ablations"] = Ablations(**ablations)
+        if goals is not None:
+            kwargs["goal_targets"] = np.asarray(goals[b0:b0 + batch], np.float64)
         motions = generate(models, scenes, [c["instructions"] for c in group], **kwargs)
+        if first_goals is not None:
+            first_goals += [np.asarray(m.goals[0], np.float64) for m in motions]
         out += [np.asarray(m.joints, np.float64)[:c["frames"]] for m, c in zip(motions, group)]
         if unrefined is not None:
             unrefined += [np.asarray(m.unrefined_joints, np.float64)[:c["frames"]] for m, c in zip(motions, group)]
@@ -161,6 +177,17 @@ def seeded(cases: list, k: int) -> list:
     return [dict(c, seed=int(c["seed"]) + k * len(cases)) for c in cases] if k else cases
 
 
+def goal_chance(mean: np.ndarray | None, cases: list) -> np.ndarray | None:
+    """(n, 2) world (x, z): the train split's mean goal (`mean`, body frame; None: not known) placed
+    at each case's start, the goal head's chance level."""
+    from scemos_jax.generate.goals import world_from_body
+
+    if mean is None:
+        return None
+    poses = np.array([[*c["start"], c["yaw"]] for c in cases], np.float64)
+    return world_from_body(poses, np.broadcast_to(np.asarray(mean)[:2], (len(cases), 2)))
+
+
 def git_commit() -> str | None:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
@@ -171,26 +198,42 @@ def git_commit() -> str | None:
 
 
 def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = True,
-                     log: Callable[[str], None] = print) -> dict:
-    """Build (or read) W/manifest.json, score every row, write `out` (default W/report.json) + .md."""
-    from scemos_jax.dataset import open_dataset
-    from scemos_jax.features.cache import dataset_identity
-    from scemos_jax.evaluate.embed import MotionEmbedder
-    from scemos_jax.evaluate.reconstruction import reconstruction_row
-    from scemos_jax.generate import load_models
-    from scemos_jax.motion.normalize import load_stats
-    from scemos_jax import model_configs
+                     log: Callable[[str], None] = print, which: str = "latest") -> dict:
+    """Build (or read) W/manifest.json, score every row, write `out` (default W/report.json) + .md.
+    which: "latest" | "best", the checkpoint of each model read (module docstring)."""
+    from scemos_jax.evaluate.sources import WorkdirSource
 
     w = pathlib.Path(workdir).resolve()
+    return evaluate(WorkdirSource(w, which), config, w / layout.MANIFEST, pathlib.Path(out) if out else
+                    w / layout.REPORT_JSON, progress, log)
+
+
+def evaluate_exported(weights_dir, config, out, progress: bool = True, log: Callable[[str], None] = print) -> dict:
+    """The same report for exported weights (generate/weights.py) on config.data.root; the manifest
+    is built (or read) beside the report, as `<out stem>.manifest.json`."""
+    from scemos_jax.evaluate.sources import ExportedSource
+
+    out = pathlib.Path(out)
+    return evaluate(ExportedSource(weights_dir), config, out.with_name(f"{out.stem}.manifest.json"), out, progress,
+                    log)
+
+
+def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, progress: bool = True,
+             log: Callable[[str], None] = print) -> dict:
+    """Score every row of `source`'s models (evaluate/sources.py) on the manifest at manifest_path
+    (built there first when missing) and write the report to `out` (+ .md)."""
+    from scemos_jax.dataset import open_dataset
+    from scemos_jax.features.cache import dataset_identity
+
     root = str(config.data.root)
     ev = config.evaluate
     fps = float(config.data.fps)
-    manifest = manifest_for(w / layout.MANIFEST, root, fps, ev.max_cases, ev.max_frames, ev.min_frames, ev.seed)
+    manifest = manifest_for(manifest_path, root, fps, ev.max_cases, ev.max_frames, ev.min_frames, ev.seed)
     cases = manifest["cases"]
     log(f"evaluate: {len(cases)} cases (manifest {manifest['hash'][:12]})")
     ds = open_dataset(root)
     scenes = SceneCache(ds, float(ev.get("voxel", 0.02)))
-    embedder = MotionEmbedder(w / layout.EVALUATOR, load_stats(w / layout.STATS))
+    embedder = source.embedder()
     notes = []
     runs = [seeded(cases, k) for k in range(max(1, int(ev.get("seeds", 1))))]  # paired seeds
     per_case: dict[str, list[list[dict]]] = {}  # row -> [seed][case] scene scores
@@ -205,23 +248,22 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
 
     gt = ground_truth_motions(ds, cases, fps)
     gt_emb = embedder.embed(gt, fps)
-    models = load_models(w)
+    models = source.models()
     # The evaluator embeds a motion's first window, which the case's first instruction describes.
     text_emb = embedder.embed_texts([c["instructions"][0] for c in cases], models.text_encoder)
     add_row("ground truth", [gt], self_reference=True)
-    sampled, unrefined = [], []
-    for run in runs:
+    goal_input = bool(models.planner.goal_input)
+    sampled, unrefined, head_goals = [], [], [] if goal_input else None
+    for k, run in enumerate(runs):
         unrefined.append([])
-        sampled.append(generate_cases(models, ds, run, config.generate, progress, unrefined=unrefined[-1]))
+        sampled.append(generate_cases(models, ds, run, config.generate, progress, unrefined=unrefined[-1],
+                                      first_goals=head_goals if k == 0 else None))
     add_row(SCEMOS, sampled)
     if bool(ev.get("without_refiner", True)) and models.refiner is not None:
         # The same samples with the decoded root kept: what the refiner changes, and nothing else.
         add_row("SceMoS without refiner", unrefined)
-    if bool(ev.get("teacher_forced", True)):
-        from scemos_jax.features.token_store import TokenStore
-        from scemos_jax.train.tokens import tokens_dir
-
-        store = TokenStore(tokens_dir(str(w / layout.TOKENIZER)))
+    store = source.token_store(notes) if bool(ev.get("teacher_forced", True)) else None
+    if store is not None:
         missing = sorted({c["sequence"] for c in cases} - set(store.by_id))
         if missing:
             notes.append(f"teacher-forced row not run: the tokenizer's tokens lack {len(missing)} test sequences")
@@ -233,26 +275,26 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
         perm = np.roll(np.arange(len(cases)), 1) if len(cases) > 1 and (perm == np.arange(len(cases))).any() else perm
         bev = [cases[int(j)]["scene"] for j in perm]
         add_row(SHUFFLED, [generate_cases(models, ds, run, config.generate, progress, bev_scenes=bev) for run in runs])
-    a1 = layout.baseline_dir(w)
-    if (a1 / layout.PLANNER / "checkpoints").is_dir():
-        a1_models = load_models(a1)
+    ends = [annotation_end(ds, c) for c in cases] if goal_input else None
+    if goal_input and bool(ev.get("oracle_goal", True)):
+        add_row(ORACLE, [generate_cases(models, ds, run, config.generate, progress, goals=ends) for run in runs])
+    a1_models = source.a1_models()
+    if a1_models is not None:
         add_row("A1 (scene-agnostic tokenizer)",
                 [generate_cases(a1_models, ds, run, config.generate, progress) for run in runs])
-    notes.append("oracle-goal planner row not run: the evaluation does not yet generate with a goal condition")
     counts = manifest["counts"]
     if counts["target_kept"] < counts["target"]:
         notes.append(f"evaluate.max_cases={ev.max_cases} left out {counts['target'] - counts['target_kept']} of "
                      f"{counts['target']} navigation / at-target cases")
     strata = [c["stratum"] for c in cases]
-    paired = ({f"{SCEMOS} − {SHUFFLED}": case_scores.paired(per_case[SCEMOS], per_case[SHUFFLED], strata, int(ev.seed))}
-              if SHUFFLED in per_case else {})
+    paired = {f"{a} − {b}": case_scores.paired(per_case[a], per_case[b], strata, int(ev.seed))
+              for a, b in ((SCEMOS, SHUFFLED), (ORACLE, SCEMOS)) if a in per_case and b in per_case}
+    goal_head = {}
+    if goal_input:  # the first capture's estimate is made before any token is sampled: the same every seed
+        chance = goal_chance(source.goal_mean(notes), cases)
+        goal_head = case_scores.goal_head_strata(head_goals, ends, chance, strata, int(ev.seed))
 
-    table2 = {}
-    tok_cfg = model_configs.model_config(config, "tokenizer", w)
-    table2["SceMoS tokenizer (height map)"] = reconstruction_row(tok_cfg, str(w / layout.TOKENIZER), scenes.sdf)
-    if (a1 / layout.TOKENIZER / "tokens").is_dir():
-        a1_cfg = model_configs.model_config(config, "a1_tokenizer", w)
-        table2["A1 (scene-agnostic)"] = reconstruction_row(a1_cfg, str(a1 / layout.TOKENIZER), scenes.sdf)
+    table2 = source.table2(config, scenes.sdf, notes)
 
     report = {
         "dataset": {"root": str(pathlib.Path(root).resolve()), "identity": dataset_identity(root), "name": ds.name,
@@ -264,11 +306,13 @@ def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = T
         "seeds": {"config": int(config.seed), "evaluate": int(ev.seed), "cases": [c["seed"] for c in cases],
                   "paired": len(runs)},
         "commit": git_commit(),
+        "models": source.description,
+        "checkpoints": source.checkpoints(),
         "mitsuba_variant": select_variant(None),  # what rendered the BEVs (the same pixels on every variant)
         "manifest": {"version": manifest["version"], "hash": manifest["hash"], "num_cases": len(cases),
                      "counts": counts},
         "fps": fps, "table1": rows, "strata": case_scores.stratified(per_case, strata, int(ev.seed)),
-        "paired": paired, "table2": table2, "notes": notes,
+        "paired": paired, "goal_head": goal_head, "table2": table2, "notes": notes,
     }
-    write_report(report, pathlib.Path(out) if out else w / layout.REPORT_JSON)
+    write_report(report, pathlib.Path(out))
     return report

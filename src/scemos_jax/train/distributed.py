@@ -17,6 +17,8 @@ from __future__ import annotations
 import os
 from typing import Mapping
 
+import numpy as np
+
 from scemos_jax.errors import ScemosError
 
 # (argparse dest, flag, environment variable)
@@ -103,10 +105,12 @@ def initialize(args, environ: Mapping[str, str] = os.environ) -> None:
     try:
         jax.distributed.initialize(**kwargs)
     except (RuntimeError, ValueError) as exc:
-        what = (f"process {kwargs['process_id']} of {kwargs['num_processes']} at {kwargs['coordinator_address']}"
-                if kwargs else "--distributed auto")
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ScemosError(f"jax.distributed.initialize ({what}) failed: {first}") from exc
+        if not kwargs:
+            raise ScemosError(f"--distributed auto: {first} (JAX detects Cloud TPU, SLURM and Open MPI; elsewhere "
+                              "give --coordinator, --num-processes and --process-id)") from exc
+        raise ScemosError(f"jax.distributed.initialize (process {kwargs['process_id']} of {kwargs['num_processes']}, "
+                          f"coordinator {kwargs['coordinator_address']}) failed: {first}") from exc
 
 
 def is_main() -> bool:
@@ -124,3 +128,14 @@ def barrier(name: str) -> None:
         from jax.experimental import multihost_utils
 
         multihost_utils.sync_global_devices(name)
+
+
+def fewest(count: int) -> int:
+    """The smallest `count` any process holds (`count` itself with one process)."""
+    import jax
+
+    if jax.process_count() == 1:
+        return int(count)
+    from jax.experimental import multihost_utils
+
+    return int(multihost_utils.process_allgather(np.int32(count)).min())
