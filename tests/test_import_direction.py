@@ -16,7 +16,7 @@ PACKAGE = pathlib.Path(scemos_jax.__file__).parent
 # low -> high; names on one line share a rank and may import each other
 RANKS = [
     ("errors",),
-    ("io_utils",),
+    ("io_utils", "provenance"),
     ("rotations",),
     ("skeleton",),
     ("kinematics",),

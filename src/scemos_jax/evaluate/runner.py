@@ -20,7 +20,6 @@ The models come from a source (evaluate/sources.py): a pipeline workdir, or expo
 from __future__ import annotations
 
 import pathlib
-import subprocess
 from typing import Callable
 
 import numpy as np
@@ -31,6 +30,7 @@ from scemos_jax.evaluate.cases import annotation_end, contact_spec, goal_spec, o
 from scemos_jax.evaluate.manifest import manifest_for
 from scemos_jax.evaluate.report import write_report
 from scemos_jax import workdir as layout
+from scemos_jax.provenance import git_commit
 from scemos_jax.scene.mitsuba_variant import select_variant
 
 TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reach", "on_target",
@@ -186,15 +186,6 @@ def goal_chance(mean: np.ndarray | None, cases: list) -> np.ndarray | None:
         return None
     poses = np.array([[*c["start"], c["yaw"]] for c in cases], np.float64)
     return world_from_body(poses, np.broadcast_to(np.asarray(mean)[:2], (len(cases), 2)))
-
-
-def git_commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
-                             cwd=pathlib.Path(__file__).resolve().parent)
-        return out.stdout.strip() or None if out.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 def evaluate_workdir(workdir, config, out: str | None = None, progress: bool = True,

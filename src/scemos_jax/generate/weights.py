@@ -179,7 +179,7 @@ def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", wi
 
 def manifest(files: dict[str, bytes], *, workdir, which: str, dtype: str, command: str) -> dict:
     """weights.json of an export: `command` the command line that made it."""
-    from scemos_jax.evaluate.runner import git_commit
+    from scemos_jax.provenance import git_commit
 
     return {"format": FORMAT, "version": VERSION, "dtype": dtype, "checkpoint": which,
             "workdir": str(pathlib.Path(workdir).resolve()), "a1": f"{A1}/{layout.PLANNER}.json" in files,
