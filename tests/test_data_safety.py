@@ -326,7 +326,8 @@ def test_forced_stage_rerun_keeps_every_older_run(tmp_path):
 
 
 def _generate_args(out, **more):
-    base = dict(out=str(out), seed=3, no_video=False, scene_mesh=None, data=None)
+    # what argparse gives `scemos generate --workdir W`: --weights absent
+    base = dict(out=str(out), seed=3, no_video=False, scene_mesh=None, data=None, workdir="W", weights=None)
     return types.SimpleNamespace(**{**base, **more})
 
 
@@ -336,7 +337,7 @@ def test_generate_writes_apart_from_its_inputs_and_over_its_own_outputs_only(tmp
     w, data = tmp_path / "W", tmp_path / "data"
     w.mkdir()
     data.mkdir()
-    models = types.SimpleNamespace(workdir=str(w))
+    models = types.SimpleNamespace(workdir=str(w), weights="")
     for out, how in [(w, "is the input --workdir"), (w / "samples", "lies inside the input --workdir"),
                      (data / "out", "lies inside the input the dataset")]:
         with pytest.raises(UnsafeOutput, match=how):
