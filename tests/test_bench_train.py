@@ -20,7 +20,7 @@ def toy_task(monkeypatch):
     from scemos_jax.train import tasks
 
     monkeypatch.setitem(tasks.TASK_MODULES, "toy", "train_toy")
-    train_toy.skip_plots()
+    train_toy.skip_plots(monkeypatch)
     return train_toy.toy_config(eval_every=2)  # the benchmark turns validation off in its loop
 
 

@@ -26,12 +26,13 @@ import train_toy  # noqa: E402
 def best_run(tmp_path_factory):
     """A toy run validated every 4 steps; after step 8 it goes on at a learning rate 10^4 times
     higher, so the validation loss at step 12 is far worse and the best state stays at 4 or 8."""
-    train_toy.skip_plots()
     workdir = tmp_path_factory.mktemp("best") / "w"
     config = train_toy.toy_config(total_steps=8, log_every=4, checkpoint_every=4, eval_every=4, eval_batches=2)
-    train(config, workdir, train_toy.make_task(config), progress=False)
-    config.total_steps, config.optimizer.lr = 12, 30.0
-    train(config, workdir, train_toy.make_task(config), progress=False, force=True)
+    with pytest.MonkeyPatch.context() as mp:  # a module fixture: the plots come back after it
+        train_toy.skip_plots(mp)
+        train(config, workdir, train_toy.make_task(config), progress=False)
+        config.total_steps, config.optimizer.lr = 12, 30.0
+        train(config, workdir, train_toy.make_task(config), progress=False, force=True)
     val = {r["step"]: r["val_loss"] for r in read_metrics(workdir) if "val_loss" in r}
     assert sorted(val) == [4, 8, 12]
     best = min(val, key=val.get)
@@ -72,8 +73,8 @@ def test_a_planner_config_reads_the_tokens_of_the_checkpoint_it_names(best_run):
         open_tokens(config)
 
 
-def test_best_asked_of_a_run_that_kept_none_is_a_one_line_error(tmp_path, toy_registered):
-    train_toy.skip_plots()
+def test_best_asked_of_a_run_that_kept_none_is_a_one_line_error(tmp_path, toy_registered, monkeypatch):
+    train_toy.skip_plots(monkeypatch)
     config = train_toy.toy_config(total_steps=2, checkpoint_every=2)  # eval_every absent: no validation
     train(config, tmp_path / "w", train_toy.make_task(config), progress=False)
     for read in (lambda: checkpoint_identity(tmp_path / "w", "best"),

@@ -46,11 +46,15 @@ def subprocess_env(cache_dir=None, xla_flags: str = "") -> dict:
     return env
 
 
-def skip_plots() -> None:
+def skip_plots(monkeypatch=None) -> None:
     """The loss plot (matplotlib import and rendering, ~1.5 s of CPU) is not part of what the
-    subprocess tests compare; test_train_logs.py checks the plots of an in-process run."""
+    subprocess tests compare; test_train_logs.py checks the plots of an in-process run. In a test's
+    own process pass its `monkeypatch`, so the plots come back for the tests after it."""
     from scemos_jax.train import logging as run_logging
-    run_logging.plot_metrics = lambda workdir: []
+    if monkeypatch is None:  # a subprocess of its own
+        run_logging.plot_metrics = lambda workdir: []
+    else:
+        monkeypatch.setattr(run_logging, "plot_metrics", lambda workdir: [])
 
 
 class ToyModel(nn.Module):
