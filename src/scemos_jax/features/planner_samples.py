@@ -24,6 +24,7 @@ import dataclasses
 import numpy as np
 
 from scemos_jax.errors import ScemosError
+from scemos_jax.motion.trajectory import body_from_world
 from scemos_jax.features.windows import model_frame_of
 
 NAVIGATION_METRES = 1.0  # a span with a target whose root moves farther than this is navigation
@@ -72,10 +73,9 @@ def span_goal(root: np.ndarray, start_frame: int, end_frame: int, fps: float) ->
     """(3,) float32 (left m, forward m, seconds): root (N, 3) (x, z, yaw) at `end_frame` in the body
     frame of `start_frame` (the (left, forward) convention of motion/trajectory.py), and the time between."""
     end_frame = min(int(end_frame), len(root) - 1)
-    x0, z0, yaw = (float(v) for v in root[start_frame])
-    dx, dz = float(root[end_frame, 0]) - x0, float(root[end_frame, 1]) - z0
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([dx * c - dz * s, dx * s + dz * c, (end_frame - start_frame) / float(fps)], np.float32)
+    left, forward = body_from_world(np.asarray(root[start_frame:start_frame + 1], np.float64),
+                                    np.asarray(root[end_frame:end_frame + 1, :2], np.float64))[0]
+    return np.array([left, forward, (end_frame - start_frame) / float(fps)], np.float32)
 
 
 def is_navigation(root: np.ndarray, start_frame: int, end_frame: int, has_target: bool) -> bool:

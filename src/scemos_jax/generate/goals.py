@@ -1,8 +1,8 @@
 """The goal a goal-input planner (model.goal_input) is given at each BEV capture.
 
 The planner reads the goal as (left m, forward m) in the body frame of the pose the chunk starts
-at, the convention of `data/planner_samples.span_goal` (the true span end in training):
-left = dx·cos(yaw) − dz·sin(yaw), forward = dx·sin(yaw) + dz·cos(yaw). At every capture the loop
+at, the convention of `features/planner_samples.span_goal` (the true span end in training) and
+`motion.trajectory.body_from_world`. At every capture the loop
 turns the goal into the CURRENT pose's frame (closed loop) from one of two sources:
 - "head" (default): the planner's goal head reads the capture's own BEV and text (`locate`);
 - "oracle": a world-frame target (x, z) per motion, given by the caller (the evaluation's
@@ -16,22 +16,7 @@ from typing import Any
 import numpy as np
 
 from scemos_jax.errors import ScemosError
-
-
-def body_from_world(pose: np.ndarray, xz: np.ndarray) -> np.ndarray:
-    """World (x, z) (B, 2) -> (left, forward) metres (B, 2) in the body frame of pose (B, 3) (x, z, yaw)."""
-    pose, xz = np.asarray(pose, np.float64), np.asarray(xz, np.float64)
-    dx, dz = xz[:, 0] - pose[:, 0], xz[:, 1] - pose[:, 1]
-    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-    return np.stack([dx * c - dz * s, dx * s + dz * c], axis=1)
-
-
-def world_from_body(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """Inverse of `body_from_world`: (left, forward) (B, 2) in pose (B, 3)'s frame -> world (x, z) (B, 2)."""
-    pose, goal = np.asarray(pose, np.float64), np.asarray(goal, np.float64)
-    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-    left, fwd = goal[:, 0], goal[:, 1]
-    return np.stack([pose[:, 0] + left * c + fwd * s, pose[:, 1] - left * s + fwd * c], axis=1)
+from scemos_jax.motion.trajectory import body_from_world, world_from_body  # noqa: F401 (the loop's and evaluation's)
 
 
 def check_targets(planner: Any, targets: Any, batch: int) -> np.ndarray | None:

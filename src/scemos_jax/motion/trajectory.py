@@ -39,6 +39,21 @@ def _world_to_body(xp, c, s, dx, dz):
     return dx * c - dz * s, dx * s + dz * c
 
 
+def body_from_world(pose, xz) -> np.ndarray:
+    """World (x, z) (B, 2) -> (left, forward) metres (B, 2) in the body frame of pose (B, 3) (x, z, yaw)."""
+    pose, xz = np.asarray(pose, np.float64), np.asarray(xz, np.float64)
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    return np.stack(_world_to_body(np, c, s, xz[:, 0] - pose[:, 0], xz[:, 1] - pose[:, 1]), axis=1)
+
+
+def world_from_body(pose, goal) -> np.ndarray:
+    """Inverse of `body_from_world`: (left, forward) (B, 2) in pose (B, 3)'s frame -> world (x, z) (B, 2)."""
+    pose, goal = np.asarray(pose, np.float64), np.asarray(goal, np.float64)
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    dx, dz = _body_to_world(np, c, s, goal[:, 0], goal[:, 1])
+    return np.stack([pose[:, 0] + dx, pose[:, 1] + dz], axis=1)
+
+
 # ---------------------------------------------------------------------------- host (numpy float64)
 
 
