@@ -29,17 +29,16 @@ import numpy as np
 import optax
 
 from scemos_jax.configs import load_config
-from scemos_jax.features import cache
 from scemos_jax.train import input_pipeline
-from scemos_jax.dataset.reader import open_dataset
+from chunk_rooms import planner_chunk_rooms
 from scemos_jax.evaluate.intervals import paired_interval, ratio_interval
+from scemos_jax.features.planner_samples import NAVIGATION_METRES
 from scemos_jax.io_utils import atomic_write_text
 from scemos_jax.models.goal_locator import GoalLocator, decode_goal
 from scemos_jax.models.losses import goal_head_loss
 from scemos_jax.model_configs import model_config
 from scemos_jax.train.task_planner import train_goal_mean
 
-NAV_METRES = 1.0
 
 
 def _split_arrays(cfg, split: str, batch: int) -> dict:
@@ -50,11 +49,7 @@ def _split_arrays(cfg, split: str, batch: int) -> dict:
             parts[k].append(np.asarray(b[k]))
     out = {k: np.concatenate(v) for k, v in parts.items()}
     keep = out.pop("weight") > 0
-    # the eval stream keeps the record order: the room of each chunk from its sequence
-    records, _ = input_pipeline.make_source(cfg, "planner", split)
-    motion = cache.MotionCache(cache.part_dir(cfg, "motion"))
-    ds = open_dataset(str(cfg.data.root))
-    rooms = np.array([ds.sequence(motion.sequences[int(i)]["id"]).scene_id for i in records[:, 0]])
+    rooms = planner_chunk_rooms(cfg, split)
     if len(rooms) != int(keep.sum()):
         raise SystemExit(f"{split}: {len(rooms)} records but {int(keep.sum())} chunks streamed")
     return {**{k: v[keep] for k, v in out.items()}, "room": rooms}
@@ -67,7 +62,7 @@ def _score(predict, data: dict, chance: np.ndarray, seed: int) -> dict:
             "bev_shuffled": (data["bev_image"][perm], data["text"], data["text_mask"]),
             "text_shuffled": (data["bev_image"], data["text"][perm], data["text_mask"][perm])}
     goal = data["goal"]
-    nav = np.hypot(goal[:, 0], goal[:, 1]) > NAV_METRES
+    nav = np.hypot(goal[:, 0], goal[:, 1]) > NAVIGATION_METRES
     rooms = sorted(set(data["room"][nav]))
     out = {"chunks": int(n), "navigation_chunks": int(nav.sum()), "navigation_rooms": len(rooms)}
 

@@ -17,15 +17,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from scemos_jax.features import cache
 from scemos_jax.train import input_pipeline
-from scemos_jax.dataset.reader import open_dataset
+from chunk_rooms import planner_chunk_rooms
 from scemos_jax.evaluate.intervals import paired_interval, ratio_interval
+from scemos_jax.features.planner_samples import NAVIGATION_METRES
 from scemos_jax.io_utils import atomic_write_text
 from scemos_jax.models.registry import build_model
 from scemos_jax.train.checkpoint import restore_model
 
-NAV_METRES = 1.0
 
 
 def main(argv=None) -> int:
@@ -72,11 +71,8 @@ def main(argv=None) -> int:
     ce = {k: np.concatenate(v) for k, v in sums.items()}
     n = np.concatenate(counts)
     goal = np.concatenate(goals)
-    records, _ = input_pipeline.make_source(config, "planner", args.split)
-    motion = cache.MotionCache(cache.part_dir(config, "motion"))
-    ds = open_dataset(str(config.data.root))
-    room = np.array([ds.sequence(motion.sequences[int(i)]["id"]).scene_id for i in records[:, 0]])[:len(n)]
-    nav = np.hypot(goal[:, 0], goal[:, 1]) > NAV_METRES
+    room = planner_chunk_rooms(config, args.split)[:len(n)]
+    nav = np.hypot(goal[:, 0], goal[:, 1]) > NAVIGATION_METRES
     out = {"workdir": args.workdir, "split": args.split, "chunks": int(len(n)), "navigation_chunks": int(nav.sum())}
     for subset, sel in (("navigation", nav), ("all", np.ones_like(nav))):
         rooms = sorted(set(room[sel]))
