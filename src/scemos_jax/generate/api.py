@@ -23,7 +23,7 @@ import numpy as np
 
 from scemos_jax.errors import ScemosError
 from scemos_jax.generate.goals import check_targets
-from scemos_jax.generate.loop import RecursiveLoop, static_key
+from scemos_jax.generate.loop import Forcing, RecursiveLoop, Request, Sensors, static_key
 from scemos_jax.generate.sampling import Sampling
 from scemos_jax.generate.sensing import BatchHeightMaps, BevRenderers
 from scemos_jax.generate.start import free_start
@@ -230,13 +230,13 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     encode_bev = None if models.image_encoder is None else models.image_encoder.encode
     loop = get_loop(models, sampling, b, bev_every, ab.no_cache, ab.no_stream)
     try:
-        result = loop.run(texts=encoded, heights=heights,
-                          render_bev=lambda i, xz, yaw: renderers.render(bev_of[i], xz, yaw, seed=BEV_SEED),
-                          encode_bev=encode_bev, starts=start_xz, yaws=start_yaw, n_tokens=n_tokens, seed=seed,
-                          sampling=sampling, stop_at_end=stop_at_end,
-                          map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),
-                          forced_tokens=None if ab.teacher_tokens is None else np.asarray(ab.teacher_tokens, np.int32),
-                          goal_targets=targets, progress=progress)
+        request = Request(texts=encoded, starts=start_xz, yaws=start_yaw, n_tokens=n_tokens, seed=seed,
+                          sampling=sampling, stop_at_end=stop_at_end, goal_targets=targets)
+        sensors = Sensors(heights=heights, encode_bev=encode_bev,
+                          render_bev=lambda i, xz, yaw: renderers.render(bev_of[i], xz, yaw, seed=BEV_SEED))
+        forcing = Forcing(map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),
+                          tokens=None if ab.teacher_tokens is None else np.asarray(ab.teacher_tokens, np.int32))
+        result = loop.run(request, sensors, forcing, progress=progress)
     finally:
         if heights is not None:
             heights.close()

@@ -37,8 +37,8 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
-import functools
 import time
+import weakref
 from typing import Any, Callable
 
 import jax
@@ -73,6 +73,62 @@ class LoopResult:
     goal_tokens: list
 
 
+@dataclasses.dataclass(frozen=True)
+class Request:
+    """What to generate for B motions. texts: K instructions, each already encoded as (features
+    (B, Lt, D), mask (B, Lt)); starts (B, 2) world metres, yaws (B,) radians; n_tokens: the token
+    budget per motion; sampling: temperature and guidance scale (its static choices must be the
+    loop's); goal_targets (B, 2) world (x, z) goals for a goal-input planner (None: its goal head's
+    estimates)."""
+
+    texts: list
+    starts: np.ndarray
+    yaws: np.ndarray
+    n_tokens: int
+    seed: int
+    sampling: Sampling
+    stop_at_end: bool = True
+    goal_targets: np.ndarray | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Sensors:
+    """How the loop sees each motion's scene. heights: `.sample(xz (B, 2), yaw (B,)) -> (B, g, g)`,
+    or None for a scene-agnostic decoder; render_bev(b, xz, yaw) -> uint8 image; encode_bev: images
+    (B, S, S, 3) -> (B, 49, D), or None when the planner's own CNN takes the images."""
+
+    heights: Any
+    render_bev: Callable
+    encode_bev: Callable | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Forcing:
+    """The evaluation's overrides, each (B, >= n_tokens, ...): map_poses (x, z, yaw) where token t's
+    height map is read instead of the generated root; tokens replace the planner's samples."""
+
+    map_poses: np.ndarray | None = None
+    tokens: np.ndarray | None = None
+
+
+@dataclasses.dataclass
+class _Progress:
+    """The batch's state between token steps (host side)."""
+
+    pose: np.ndarray  # (B, 3) x, z, yaw at the last decoded frame
+    pending: np.ndarray  # (B, 3) that frame's root velocity, integrated by the next token
+    dec: Any  # the decoder window (device)
+    used: np.ndarray  # (B,) tokens emitted so far
+    history: list
+    feats: list
+    maps: list
+    map_poses: list
+    spans: list
+    goals: list
+    goal_tokens: list
+    step_index: int = 0
+
+
 def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
     """Advance (x, z, yaw) pose (B, 3) over the pending velocity (B, 3) and frames[:, :-1]; returns the
     pose at the last frame and that frame's velocity (the next pending). frames: (B, F, 263) SI units.
@@ -83,15 +139,6 @@ def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: fl
     origin = MotionOrigin(x=pose[:, 0], z=pose[:, 1], yaw=pose[:, 2])
     yaw, xz = decode_host(vel[..., 0], vel[..., 1:3], origin, fps)  # state F: after all velocities but the last
     return np.stack([xz[:, -1, 0], xz[:, -1, 1], yaw[:, -1]], axis=1), vel[:, -1]
-
-
-@functools.lru_cache(maxsize=1)
-def _decoder_thread() -> concurrent.futures.ThreadPoolExecutor:
-    """One worker thread for every loop's decoder steps. Once a token is sampled, decoding it and
-    feeding it to the planner are independent; on a CPU each is a chain of matrix-vector products
-    bound by memory bandwidth, and XLA runs one program's ops one after another, so running the
-    decoder on this thread meanwhile overlaps the two (the results are the same)."""
-    return concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="scemos-decoder")
 
 
 def static_key(sampling: Sampling) -> tuple:
@@ -163,6 +210,14 @@ class RecursiveLoop:
         self._decode = jax.jit(decode, donate_argnums=(1,))
         self._dec0 = decoder_steps.initial_state(vq, self.vqvae_vars, self.batch, self.window, int(models.grid),
                                                  uses_maps)
+        self._mean = np.asarray(models.stats.mean, np.float64)
+        self._std = np.asarray(models.stats.std, np.float64)
+        # Once a token is sampled, decoding it and feeding it to the planner are independent; on a CPU
+        # each is a chain of matrix-vector products bound by memory bandwidth and XLA runs one
+        # program's ops one after another, so decoding on this loop's own thread meanwhile overlaps
+        # the two (the results are the same). The thread ends with the loop.
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="scemos-decoder")
+        weakref.finalize(self, self._pool.shutdown, wait=False)
 
     def _decode_ready(self, dec, token, new_map, emit):
         """The decoder's step, finished on the calling (pool) thread so that it overlaps the planner's."""
@@ -181,123 +236,125 @@ class RecursiveLoop:
 
     # ------------------------------------------------------------------ host loop
 
-    def run(self, *, texts: list, heights: Any, render_bev: Callable, encode_bev: Callable | None,
-            starts: np.ndarray, yaws: np.ndarray, n_tokens: int, seed: int, sampling: Sampling,
-            stop_at_end: bool = True,
-            map_poses: np.ndarray | None = None, forced_tokens: np.ndarray | None = None,
-            goal_targets: np.ndarray | None = None, progress: bool = False) -> LoopResult:
-        """texts: K instructions of B strings each, already encoded: list of (features (B, Lt, D),
-        mask (B, Lt)); heights: `.sample(xz (B,2), yaw (B,)) -> (B, g, g)`; render_bev(b, xz, yaw) ->
-        uint8 image; encode_bev: images (B, S, S, 3) -> (B, 49, D) or None (the planner's own CNN);
-        starts (B, 2) metres, yaws (B,) radians; n_tokens: the token budget per motion; goal_targets:
-        (B, 2) world (x, z) goals for a goal-input planner (None: its goal head's estimates)."""
-        m, b, g = self.m, self.batch, int(self.m.grid)
-        k_instr = len(texts)
-        if k_instr == 0:
-            raise ScemosError("generation needs at least one text instruction")
-        if np.shape(starts) != (b, 2) or np.shape(yaws) != (b,):
-            raise ScemosError(f"starts must be ({b}, 2) and yaws ({b},), got {np.shape(starts)}, {np.shape(yaws)}")
-        for name, a in (("map_poses", map_poses), ("forced_tokens", forced_tokens)):
-            if a is not None and (np.shape(a)[0] != b or np.shape(a)[1] < n_tokens):
-                raise ScemosError(f"{name} must cover {b} motions x {n_tokens} tokens, got {np.shape(a)}")
+    def run(self, request: Request, sensors: Sensors, forcing: Forcing | None = None, *,
+            progress: bool = False) -> LoopResult:
+        """Generate `request` (B motions, one loop) reading the scene through `sensors`."""
+        b, n = self.batch, int(request.n_tokens)
+        forcing = forcing or Forcing()
+        self._check(request, forcing)
+        st = _Progress(pose=np.concatenate([np.asarray(request.starts, np.float64),
+                                            np.asarray(request.yaws, np.float64)[:, None]], axis=1),
+                       pending=np.zeros((b, 3)), dec=jax.tree_util.tree_map(jnp.copy, self._dec0),  # the step donates it
+                       used=np.zeros(b, np.int64), **{f: [[] for _ in range(b)] for f in _PER_MOTION})
         timing = dict.fromkeys(("token_loop_s", "heightmap_s", "bev_render_s", "bev_encode_s"), 0.0)
-        mean, std = np.asarray(m.stats.mean, np.float64), np.asarray(m.stats.std, np.float64)
-        if static_key(sampling) != static_key(self.sampling):
-            raise ScemosError("this loop was compiled for other static sampling choices (guidance, greedy, top_k)")
-        scale = jnp.float32(sampling.cfg_scale)
-        temperature = jnp.float32(sampling.temperature)
-        key = jax.random.PRNGKey(int(seed))
-        pose = np.concatenate([np.asarray(starts, np.float64), np.asarray(yaws, np.float64)[:, None]], axis=1)
-        pending = np.zeros((b, 3))
-        dec = jax.tree_util.tree_map(jnp.copy, self._dec0)  # the step donates it
-        history = [[] for _ in range(b)]
-        feats = [[] for _ in range(b)]
-        seen_maps = [[] for _ in range(b)]
-        seen_poses = [[] for _ in range(b)]
-        spans = [[] for _ in range(b)]
-        seen_goals, goal_tokens = [[] for _ in range(b)], [[] for _ in range(b)]
-        used = np.zeros(b, np.int64)
-        no_force = np.zeros(b, bool)
-        step_index = 0
-        bar = tqdm(total=n_tokens, desc="generate (token steps)", disable=not progress, leave=False)
-        for k, (text, text_mask) in enumerate(texts):
-            budget = used + -(-(n_tokens - used) // (k_instr - k))  # an even share of what is left
+        key = jax.random.PRNGKey(int(request.seed))
+        bar = tqdm(total=n, desc="generate (token steps)", disable=not progress, leave=False)
+        k_instr = len(request.texts)
+        for k, (text, text_mask) in enumerate(request.texts):
+            budget = st.used + -(-(n - st.used) // (k_instr - k))  # an even share of what is left
             instr_used = np.zeros(b, np.int64)
             ended = np.zeros(b, bool)
-            first_frame = used * self.fpt
-            while True:
-                active = ~ended & (used < budget)
-                if not active.any():
-                    break
-                t0 = time.perf_counter()
-                images = np.stack([render_bev(i, pose[i, :2], pose[i, 2]) for i in range(b)])
-                t1 = time.perf_counter()
-                bev = encode_bev(images) if encode_bev is not None else images
-                goal = None
-                if self.goal_input:  # in the frame of the pose this BEV was captured at (closed loop)
-                    estimate = (None if goal_targets is not None else
-                                np.asarray(self._locate(self.planner_params, text, text_mask, bev))[:, :2])
-                    goal, world = goals.capture_goal(pose, goal_targets, estimate)
-                    for i in np.flatnonzero(active):
-                        seen_goals[i].append(world[i])
-                        goal_tokens[i].append(int(used[i]))
-                pstate = self._prefix(text, text_mask, self._bev(self.planner_params, bev), goal)
-                n_ctx = min(self.context, min(len(h) for h in history))
-                head = (np.array([h[-n_ctx:] for h in history], np.int32) if n_ctx
-                        else np.full((b, 1), self.ids["bos"], np.int32))
-                for j in range(head.shape[1]):
-                    logits, pstate = self._feed(self.gen_params, pstate, jnp.asarray(head[:, j]), scale)
-                jax.block_until_ready(logits)
-                t2 = time.perf_counter()
-                timing["bev_render_s"] += t1 - t0
-                timing["bev_encode_s"] += t2 - t1
+            first_frame = st.used * self.fpt
+            while (~ended & (st.used < budget)).any():
+                logits, pstate = self._capture(st, request, sensors, text, text_mask, ended | (st.used >= budget), timing)
                 for _ in range(self.bev_every):
-                    active = ~ended & (used < budget)
+                    active = ~ended & (st.used < budget)
                     if not active.any():
                         break
-                    t0 = time.perf_counter()
-                    if map_poses is not None:
-                        at = np.asarray(map_poses)[np.arange(b), np.minimum(used, n_tokens - 1)]
-                    else:
-                        at = pose
-                    new_map = heights.sample(at[:, :2], at[:, 2]) if heights is not None else np.zeros((b, g, g), np.float32)
-                    t1 = time.perf_counter()
-                    if forced_tokens is not None:
-                        forced = np.asarray(forced_tokens)[np.arange(b), np.minimum(used, n_tokens - 1)].astype(np.int32)
-                        use_forced = np.ones(b, bool)
-                    else:
-                        forced, use_forced = np.zeros(b, np.int32), no_force
-                    allow_end = np.full(b, bool(stop_at_end)) & (instr_used >= 1)
-                    token, emit = self._sample(logits, active, allow_end, forced, use_forced, key,
-                                               np.int32(step_index), temperature)
-                    decoded = _decoder_thread().submit(self._decode_ready, dec, token, new_map, emit)
-                    logits, pstate = self._feed(self.gen_params, pstate, token, scale)
-                    frames, dec = decoded.result()
-                    token, frames, emit = jax.device_get((token, frames, emit))
-                    frames = frames.astype(np.float64)
-                    step_index += 1
-                    si = frames * std + mean
-                    new_pose, new_pending = integrate(pose, pending, si, m.fps)
-                    for i in np.flatnonzero(emit):
-                        history[i].append(int(token[i]))
-                        feats[i].append(frames[i])
-                        seen_maps[i].append(new_map[i])
-                        seen_poses[i].append(at[i].copy())
-                    pose = np.where(emit[:, None], new_pose, pose)
-                    pending = np.where(emit[:, None], new_pending, pending)
+                    allow_end = np.full(b, bool(request.stop_at_end)) & (instr_used >= 1)
+                    logits, pstate, emit = self._step(st, logits, pstate, active, allow_end, key, request, sensors,
+                                                      forcing, timing)
                     ended |= active & ~emit
-                    used += emit
                     instr_used += emit
                     bar.update(1)
-                    t2 = time.perf_counter()
-                    timing["heightmap_s"] += t1 - t0
-                    timing["token_loop_s"] += t2 - t1
             for i in range(b):
-                spans[i].append((int(first_frame[i]), int(used[i] * self.fpt)))
+                st.spans[i].append((int(first_frame[i]), int(st.used[i] * self.fpt)))
         bar.close()
-        feature_list = [np.concatenate(f, axis=0) if f else np.zeros((0, FEATURE_DIM)) for f in feats]
-        return LoopResult(feature_list, [np.asarray(h, np.int32) for h in history],
-                          [np.asarray(x, np.float32).reshape(-1, g, g) for x in seen_maps],
-                          [np.asarray(x, np.float64).reshape(-1, 3) for x in seen_poses], spans, timing,
-                          [np.asarray(x, np.float64).reshape(-1, 2) for x in seen_goals],
-                          [np.asarray(x, np.int64) for x in goal_tokens])
+        g = int(self.m.grid)
+        return LoopResult([np.concatenate(f, axis=0) if f else np.zeros((0, FEATURE_DIM)) for f in st.feats],
+                          [np.asarray(h, np.int32) for h in st.history],
+                          [np.asarray(x, np.float32).reshape(-1, g, g) for x in st.maps],
+                          [np.asarray(x, np.float64).reshape(-1, 3) for x in st.map_poses], st.spans, timing,
+                          [np.asarray(x, np.float64).reshape(-1, 2) for x in st.goals],
+                          [np.asarray(x, np.int64) for x in st.goal_tokens])
+
+    def _check(self, request: Request, forcing: Forcing) -> None:
+        b, n = self.batch, int(request.n_tokens)
+        if not request.texts:
+            raise ScemosError("generation needs at least one text instruction")
+        if np.shape(request.starts) != (b, 2) or np.shape(request.yaws) != (b,):
+            raise ScemosError(f"starts must be ({b}, 2) and yaws ({b},), got {np.shape(request.starts)}, "
+                              f"{np.shape(request.yaws)}")
+        for name, a in (("map_poses", forcing.map_poses), ("forced tokens", forcing.tokens)):
+            if a is not None and (np.shape(a)[0] != b or np.shape(a)[1] < n):
+                raise ScemosError(f"{name} must cover {b} motions x {n} tokens, got {np.shape(a)}")
+        if static_key(request.sampling) != static_key(self.sampling):
+            raise ScemosError("this loop was compiled for other static sampling choices (guidance, greedy, top_k)")
+
+    def _capture(self, st: _Progress, request: Request, sensors: Sensors, text, text_mask, done: np.ndarray,
+                 timing: dict):
+        """A BEV capture at every motion's current pose: render, encode, the goal, the prefix and the
+        context tokens into the planner's cache. Returns the logits of the next token and the cache."""
+        t0 = time.perf_counter()
+        images = np.stack([sensors.render_bev(i, st.pose[i, :2], st.pose[i, 2]) for i in range(self.batch)])
+        t1 = time.perf_counter()
+        bev = sensors.encode_bev(images) if sensors.encode_bev is not None else images
+        goal = None
+        if self.goal_input:  # in the frame of the pose this BEV was captured at (closed loop)
+            targets = request.goal_targets
+            estimate = (None if targets is not None else
+                        np.asarray(self._locate(self.planner_params, text, text_mask, bev))[:, :2])
+            goal, world = goals.capture_goal(st.pose, targets, estimate)
+            for i in np.flatnonzero(~done):
+                st.goals[i].append(world[i])
+                st.goal_tokens[i].append(int(st.used[i]))
+        pstate = self._prefix(text, text_mask, self._bev(self.planner_params, bev), goal)
+        n_ctx = min(self.context, min(len(h) for h in st.history))
+        head = (np.array([h[-n_ctx:] for h in st.history], np.int32) if n_ctx
+                else np.full((self.batch, 1), self.ids["bos"], np.int32))
+        scale = jnp.float32(request.sampling.cfg_scale)
+        for j in range(head.shape[1]):
+            logits, pstate = self._feed(self.gen_params, pstate, jnp.asarray(head[:, j]), scale)
+        jax.block_until_ready(logits)
+        timing["bev_render_s"] += t1 - t0
+        timing["bev_encode_s"] += time.perf_counter() - t1
+        return logits, pstate
+
+    def _step(self, st: _Progress, logits, pstate, active, allow_end, key, request: Request, sensors: Sensors,
+              forcing: Forcing, timing: dict):
+        """One token for every active motion: map, sample, decode (on the pool thread) while the planner
+        is fed, integrate the root. Returns the next logits, the cache and which motions emitted."""
+        b, g, n = self.batch, int(self.m.grid), int(request.n_tokens)
+        t0 = time.perf_counter()
+        row = np.minimum(st.used, n - 1)
+        at = st.pose if forcing.map_poses is None else np.asarray(forcing.map_poses)[np.arange(b), row]
+        new_map = (sensors.heights.sample(at[:, :2], at[:, 2]) if sensors.heights is not None
+                   else np.zeros((b, g, g), np.float32))
+        t1 = time.perf_counter()
+        if forcing.tokens is not None:
+            forced, use_forced = np.asarray(forcing.tokens)[np.arange(b), row].astype(np.int32), np.ones(b, bool)
+        else:
+            forced, use_forced = np.zeros(b, np.int32), np.zeros(b, bool)
+        token, emit = self._sample(logits, active, allow_end, forced, use_forced, key, np.int32(st.step_index),
+                                   jnp.float32(request.sampling.temperature))
+        decoded = self._pool.submit(self._decode_ready, st.dec, token, new_map, emit)
+        logits, pstate = self._feed(self.gen_params, pstate, token, jnp.float32(request.sampling.cfg_scale))
+        frames, st.dec = decoded.result()
+        token, frames, emit = jax.device_get((token, frames, emit))
+        frames = frames.astype(np.float64)
+        st.step_index += 1
+        new_pose, new_pending = integrate(st.pose, st.pending, frames * self._std + self._mean, self.m.fps)
+        for i in np.flatnonzero(emit):
+            st.history[i].append(int(token[i]))
+            st.feats[i].append(frames[i])
+            st.maps[i].append(new_map[i])
+            st.map_poses[i].append(at[i].copy())
+        st.pose = np.where(emit[:, None], new_pose, st.pose)
+        st.pending = np.where(emit[:, None], new_pending, st.pending)
+        st.used += emit
+        timing["heightmap_s"] += t1 - t0
+        timing["token_loop_s"] += time.perf_counter() - t1
+        return logits, pstate, emit
+
+
+_PER_MOTION = ("history", "feats", "maps", "map_poses", "spans", "goals", "goal_tokens")  # one list per motion
