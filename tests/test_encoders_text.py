@@ -9,7 +9,7 @@ import pytest
 import torch
 from transformers import AutoTokenizer, BertModel
 
-from scemos_jax.encoders.tokenization import JsonTokenizer, SentencePieceTokenizer, load_tokenizer
+from scemos_jax.encoders.text_tokenizer import JsonTokenizer, SentencePieceTokenizer, load_text_tokenizer
 from scemos_jax.encoders.text import TextEncoder, load_text_encoder, minilm_path
 from scemos_jax.errors import DataError, ScemosError
 
@@ -41,7 +41,7 @@ def test_minilm_metadata(minilm):
 
 
 def test_tokenizer_json_pads_and_truncates():
-    tok = load_tokenizer(minilm_path())
+    tok = load_text_tokenizer(minilm_path())
     assert isinstance(tok, JsonTokenizer)
     ids, mask = tok(["a", "one two three four five six seven eight nine ten"], max_length=6)
     assert ids.shape == (2, 6) and ids.dtype == np.int32
@@ -58,7 +58,7 @@ def test_sentencepiece_fallback(tmp_path):
     sentencepiece.SentencePieceTrainer.Train(
         input=str(corpus), model_prefix=str(tmp_path / "spiece"), vocab_size=25, pad_id=0, eos_id=1, unk_id=2, bos_id=-1
     )
-    tok = load_tokenizer(tmp_path)
+    tok = load_text_tokenizer(tmp_path)
     assert isinstance(tok, SentencePieceTokenizer)
     sp = sentencepiece.SentencePieceProcessor(model_file=str(tmp_path / "spiece.model"))
     short, long = "walk to the sofa", "lie down on the bed and then step up the stairs"
@@ -73,10 +73,10 @@ def test_sentencepiece_fallback(tmp_path):
 
 def test_missing_tokenizer_is_clear(tmp_path):
     with pytest.raises(DataError, match="tokenizer.json or spiece.model"):
-        load_tokenizer(tmp_path)
+        load_text_tokenizer(tmp_path)
     (tmp_path / "tokenizer.json").write_text("{broken")
     with pytest.raises(DataError, match="tokenizer.json"):
-        load_tokenizer(tmp_path)
+        load_text_tokenizer(tmp_path)
 
 
 def test_bad_requests(minilm):

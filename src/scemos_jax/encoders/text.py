@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from scemos_jax.encoders import bert, t5
 from scemos_jax.encoders.checkpoint import checkpoint_dir, weights_hash
-from scemos_jax.encoders.tokenization import load_tokenizer
+from scemos_jax.encoders.text_tokenizer import load_text_tokenizer
 from scemos_jax.errors import ScemosError
 
 KINDS = ("minilm", "bert", "t5")
@@ -39,14 +39,14 @@ def pad_bucket(n: int, batch_size: int) -> int:
 
 
 class TextEncoder:
-    """A frozen encoder with its tokenizer. `encode` runs jitted batches of a fixed size."""
+    """A frozen encoder with its text tokenizer. `encode` runs jitted batches of a fixed size."""
 
-    def __init__(self, kind: str, path: Path, module, params, tokenizer, name: str, batch_size: int = 32):
+    def __init__(self, kind: str, path: Path, module, params, text_tokenizer, name: str, batch_size: int = 32):
         self.kind = kind
         self.path = path
         self.module = module
         self.params = params
-        self.tokenizer = tokenizer
+        self.text_tokenizer = text_tokenizer
         self.name = name
         self.pretrained = True  # loaded from a published checkpoint, never random
         self.batch_size = batch_size
@@ -66,7 +66,7 @@ class TextEncoder:
 
     def encode(self, texts: list[str], max_length: int = 32) -> tuple[np.ndarray, np.ndarray]:
         """Texts -> features (B, max_length, D) float32 and mask (B, max_length) bool (False = padding)."""
-        ids, mask = self.tokenizer(texts, max_length)
+        ids, mask = self.text_tokenizer(texts, max_length)
         count = len(texts)
         out = np.zeros((count, max_length, self.dim), np.float32)
         starts = range(0, count, self.batch_size)
@@ -96,4 +96,4 @@ def load_text_encoder(kind: str = "minilm", path: str | Path | None = None, batc
         loader, name = (bert.load if kind == "bert" else t5.load), Path(path).name
     folder = checkpoint_dir(folder)
     module, params = loader(folder)
-    return TextEncoder(kind, folder, module, params, load_tokenizer(folder), name, batch_size)
+    return TextEncoder(kind, folder, module, params, load_text_tokenizer(folder), name, batch_size)

@@ -1,7 +1,8 @@
-"""Tokenisers for the text encoders: `tokenizer.json` via the `tokenizers` library, or a
-sentencepiece `spiece.model` (the T5 fallback).
+"""Text tokenizers (text to word-piece ids; not the motion tokenizer of models/tokenizer.py) for the
+text encoders: `tokenizer.json` via the `tokenizers` library, or a sentencepiece `spiece.model`
+(the T5 fallback).
 
-`tokenizer(texts, max_length) -> (ids int32 (B, max_length), mask bool (B, max_length))`: every
+`text_tokenizer(texts, max_length) -> (ids int32 (B, max_length), mask bool (B, max_length))`: every
 batch is padded to exactly `max_length` (fixed shapes under jit) and truncated to it, keeping the
 special tokens the checkpoint's post-processor adds ([CLS] ... [SEP] for BERT, ... </s> for T5).
 """
@@ -20,7 +21,7 @@ PAD_CANDIDATES = ("[PAD]", "<pad>", "<|pad|>")
 
 def _check_batch(texts, max_length: int) -> list[str]:
     if isinstance(texts, str) or not all(isinstance(t, str) for t in texts):
-        raise ScemosError("tokenizer input must be a list of strings")
+        raise ScemosError("text tokenizer input must be a list of strings")
     if max_length < 2:
         raise ScemosError(f"max_length must be at least 2, got {max_length}")
     return list(texts)
@@ -51,13 +52,13 @@ class JsonTokenizer:
         try:
             self._tok = Tokenizer.from_file(str(file))
         except Exception as err:  # tokenizers raises a bare Exception on bad files
-            raise DataError(f"{file}: cannot load tokenizer ({err})") from err
+            raise DataError(f"{file}: cannot load the text tokenizer ({err})") from err
         self.file = file
         pad = _pad_token(file.parent)
         candidates = ([pad] if pad else []) + list(PAD_CANDIDATES)
         self.pad_id = next((self._tok.token_to_id(t) for t in candidates if self._tok.token_to_id(t) is not None), None)
         if self.pad_id is None:
-            raise DataError(f"{file}: tokenizer has no padding token (looked for {', '.join(candidates)})")
+            raise DataError(f"{file}: text tokenizer has no padding token (looked for {', '.join(candidates)})")
 
     def __call__(self, texts, max_length: int) -> tuple[np.ndarray, np.ndarray]:
         texts = _check_batch(texts, max_length)
@@ -95,11 +96,11 @@ class SentencePieceTokenizer:
         return ids, mask
 
 
-def load_tokenizer(path: str | Path):
-    """The tokenizer of a checkpoint folder: tokenizer.json first, spiece.model as the fallback."""
+def load_text_tokenizer(path: str | Path):
+    """The text tokenizer of a checkpoint folder: tokenizer.json first, spiece.model as the fallback."""
     folder = Path(path).expanduser()
     if (folder / "tokenizer.json").is_file():
         return JsonTokenizer(folder / "tokenizer.json")
     if (folder / "spiece.model").is_file():
         return SentencePieceTokenizer(folder / "spiece.model")
-    raise DataError(f"{folder}: no tokenizer found (need tokenizer.json or spiece.model)")
+    raise DataError(f"{folder}: no text tokenizer found (need tokenizer.json or spiece.model)")
