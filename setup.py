@@ -1,7 +1,7 @@
 """Package layout only (metadata lives in pyproject.toml).
 
 The experiment configs stay in the top-level `experiments/` folder, where users read and copy
-them, and ship inside the package as `scemos_jax.experiments`, so that `--config vqvae:tiny`
+them, and ship inside the package as `scemos_jax.experiments`, so that `--config tokenizer:tiny`
 works from any folder after a plain `pip install`. pyproject.toml alone cannot map one extra
 package onto a folder outside `src/` next to the discovered ones. The pretrained releases
 (`src/scemos_jax/weights/NAME/`, read by `--weights NAME`) ship as package data.

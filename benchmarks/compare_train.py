@@ -1,6 +1,6 @@
 """Our jitted train step against the PyTorch reference, eager and `torch.compile`d, in one process.
 
-    .venv/bin/python benchmarks/compare_train.py --config experiments/vqvae.py --batch-size 32
+    .venv/bin/python benchmarks/compare_train.py --config experiments/tokenizer.py --batch-size 32
     .venv/bin/python benchmarks/compare_train.py --config experiments/planner.py --batch-size 32
 
 All three train on the same random batches of the task's shapes. After compilation and a warm-up
@@ -31,13 +31,13 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import torch_planner  # noqa: E402
-import torch_vqvae  # noqa: E402
+import torch_tokenizer  # noqa: E402
 
 from scemos_jax.bench.train import compile_synthetic_step, cpu_peak_flops  # noqa: E402
 from scemos_jax.configs import load_config  # noqa: E402
 
 
-def hand_flops_vqvae(config, batch: int) -> dict:
+def hand_flops_tokenizer(config, batch: int) -> dict:
     """Forward multiply-add FLOPs (2 per MAC) of the convs/denses/codebook distances, per step.
 
     Training ≈ 3 × forward (forward, input gradient, weight gradient) less the input gradient of the
@@ -111,7 +111,7 @@ def build_ours(config, batch_size: int):
     return run, host_batches, n_params, compile_s, built.flops
 
 
-REFERENCES = {"vqvae": torch_vqvae, "planner": torch_planner}
+REFERENCES = {"tokenizer": torch_tokenizer, "planner": torch_planner}
 
 
 def build_theirs(config, host_batches, compiled: bool = False):
@@ -125,9 +125,9 @@ def build_theirs(config, host_batches, compiled: bool = False):
     if compiled:
         model = torch.compile(model)
     opt = config.optimizer
-    if config.task == "vqvae":
+    if config.task == "tokenizer":
         loss = dict(config.model.loss.to_dict())
-        one = torch_vqvae.make_step(model, float(opt.lr), {k: float(loss[k]) for k in ("lambda_rec", "lambda_vel", "beta")})
+        one = torch_tokenizer.make_step(model, float(opt.lr), {k: float(loss[k]) for k in ("lambda_rec", "lambda_vel", "beta")})
     else:
         lc = config.model.loss
         one = torch_planner.make_step(model, float(opt.lr), float(opt.b1), float(opt.b2), float(opt.weight_decay),
@@ -171,7 +171,7 @@ def threads() -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", default="experiments/vqvae.py")
+    ap.add_argument("--config", default="experiments/tokenizer.py")
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--rounds", "--repeats", type=int, default=3, dest="rounds",
                     help="interleaved rounds; each times every variant once (--repeats: its earlier name)")
@@ -200,7 +200,7 @@ def main(argv=None) -> int:
     for r in range(args.rounds):
         for name in active[r % len(active):] + active[:r % len(active)]:
             times[name].append(timed(runners[name], args.steps_per_repeat))
-    hand = (hand_flops_vqvae if config.task == "vqvae" else hand_flops_planner)(config, args.batch_size)
+    hand = (hand_flops_tokenizer if config.task == "tokenizer" else hand_flops_planner)(config, args.batch_size)
     peak = cpu_peak_flops()
     record = {"config": args.config, "task": config.task, "batch_size": args.batch_size, "commit": commit(),
               "date": time.strftime("%Y-%m-%d"), "xla_flags": os.environ.get("XLA_FLAGS", ""),

@@ -1,6 +1,6 @@
 """Keys every experiment shares: run length, logging, checkpoints, optimiser, data and scene.
 
-Each experiment file (`vqvae.py`, `planner.py`, ...) starts from `base_config()` and changes what
+Each experiment file (`tokenizer.py`, `planner.py`, ...) starts from `base_config()` and changes what
 differs; variants (`paper`, `released`, `synthetic`, `tiny`, ablations) are a few lines each.
 """
 

@@ -1,7 +1,7 @@
 """The whole SceMoS pipeline in one config: blocks `data`, `encoders`, `tokenizer`, `planner`,
 `refiner`, `evaluator`, `generate`, `evaluate` and the optional `baselines`.
 
-Each model block IS the single-model config of its file (`vqvae.py`, `planner.py`, ...), built by
+Each model block IS the single-model config of its file (`tokenizer.py`, `planner.py`, ...), built by
 that file's own `get_config(variant)`, so `scemos pipeline` trains exactly what `scemos train` would.
 The top-level `data` and `encoders` blocks are copied into every model block when a stage runs
 (scemos_jax.model_configs), so the models never disagree on the dataset, frame rate or encoders.
@@ -29,7 +29,7 @@ def _load(name):
     return module
 
 
-_BLOCKS = {name: _load(name) for name in ("vqvae", "planner", "refiner", "evaluator")}
+_BLOCKS = {name: _load(name) for name in ("tokenizer", "planner", "refiner", "evaluator")}
 
 
 def _single(name, variant):
@@ -72,7 +72,7 @@ def get_config(arg=None):
     c.encoders.bev_dim = 768
     c.encoders.bev_checkpoint = ""
 
-    c.tokenizer = _single("vqvae", model_variant)
+    c.tokenizer = _single("tokenizer", model_variant)
     c.planner = _single("planner", model_variant)
     c.encoders.bev_view = c.planner.encoders.bev_view  # the planner variant's: "overhead" except for paper
     c.refiner = _single("refiner", model_variant)
@@ -105,7 +105,7 @@ def get_config(arg=None):
     # planner and refiner, trained on the same data.
     c.baselines = ml_collections.ConfigDict()
     c.baselines.a1 = variant != "tiny"
-    a1 = _single("vqvae", model_variant)
+    a1 = _single("tokenizer", model_variant)
     a1.scene.repr = "none"
     c.baselines.a1_tokenizer = a1
 

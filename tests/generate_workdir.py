@@ -28,7 +28,7 @@ GOAL_PLANNER = ("--config.model.goal_input=true", "--config.model.loss.goal_weig
 def tiny_configs(data_root: str = "", planner_overrides=()):
     """Tiny configs of the three models, agreeing on the codebook and the text width."""
     common = [f"--config.data.root={data_root}"] if data_root else []
-    vq = load_config(str(ROOT / "experiments/vqvae.py:tiny"), common)
+    vq = load_config(str(ROOT / "experiments/tokenizer.py:tiny"), common)
     pl = load_config(str(ROOT / "experiments/planner.py:tiny"),
                      common + [f"--config.encoders.text_dim={TEXT_DIM}", *planner_overrides])
     rf = load_config(str(ROOT / "experiments/refiner.py:tiny"), common)

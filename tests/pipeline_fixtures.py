@@ -48,7 +48,7 @@ def save_untrained_tokenizer(config, workdir):
     from scemos_jax.train.tasks import get_task
 
     task = get_task(config)
-    data = input_pipeline.make_train_iterator(config, "vqvae", 2, 0, 1)
+    data = input_pipeline.make_train_iterator(config, "tokenizer", 2, 0, 1)
     batch = next(data)
     tx = make_optimizer(config.optimizer, int(config.total_steps))
     # Random variables of the model's shapes: compiling the real init takes ~20 s on this CPU, and

@@ -36,12 +36,12 @@ def _one_line_error(capsys, command: str) -> str:
 
 
 @pytest.mark.parametrize("spec, override, field", [
-    ("vqvae:tiny", "batch_size=0", "config.batch_size = 0"),
-    ("vqvae:tiny", "batch_size=-4", "config.batch_size = -4"),
-    ("vqvae:tiny", "data.window=0", "config.data.window = 0"),
-    ("vqvae:tiny", "data.window_stride=-1", "config.data.window_stride = -1"),
-    ("vqvae:tiny", "total_steps=0", "config.total_steps = 0"),
-    ("vqvae:tiny", "keep_checkpoints=-1", "config.keep_checkpoints = -1"),
+    ("tokenizer:tiny", "batch_size=0", "config.batch_size = 0"),
+    ("tokenizer:tiny", "batch_size=-4", "config.batch_size = -4"),
+    ("tokenizer:tiny", "data.window=0", "config.data.window = 0"),
+    ("tokenizer:tiny", "data.window_stride=-1", "config.data.window_stride = -1"),
+    ("tokenizer:tiny", "total_steps=0", "config.total_steps = 0"),
+    ("tokenizer:tiny", "keep_checkpoints=-1", "config.keep_checkpoints = -1"),
     ("scemos:tiny", "planner.batch_size=0", "config.planner.batch_size = 0"),
     ("scemos:tiny", "generate.batch=0", "config.generate.batch = 0"),
 ])
@@ -52,7 +52,7 @@ def test_config_values_that_cannot_run_are_refused_when_loaded(spec, override, f
 
 def test_train_with_a_bad_batch_size_fails_before_touching_the_workdir(tiny_dataset, tmp_path, capsys):
     workdir = tmp_path / "w"
-    assert main(["train", "--config", "experiments/vqvae.py:tiny", "--workdir", str(workdir),
+    assert main(["train", "--config", "experiments/tokenizer.py:tiny", "--workdir", str(workdir),
                  f"--config.data.root={tiny_dataset}", "--config.batch_size=-4"]) == 2
     assert "config.batch_size = -4" in _one_line_error(capsys, "train")
     assert not workdir.exists()
@@ -84,8 +84,8 @@ def test_every_command_that_reads_a_dataset_refuses_what_check_data_rejects(brea
     assert any(message in str(p) for p in validate_dataset(broken_copy))
     where = "sequences.json: sequence 'a_walk' annotation 0: " + message
     root = f"--config.data.root={broken_copy}"
-    for command, argv in (("prepare", ["prepare", "--config", "experiments/vqvae.py:tiny", root]),
-                          ("train", ["train", "--config", "experiments/vqvae.py:tiny", "--workdir",
+    for command, argv in (("prepare", ["prepare", "--config", "experiments/tokenizer.py:tiny", root]),
+                          ("train", ["train", "--config", "experiments/tokenizer.py:tiny", "--workdir",
                                      str(tmp_path / "train"), root]),
                           ("pipeline", ["pipeline", "--config", "experiments/scemos.py:tiny", "--workdir",
                                         str(tmp_path / "pipe"), root])):
@@ -102,7 +102,7 @@ def test_nan_joints_are_named_by_file_sequence_and_capture_frame(broken_copy):
     joints[seq.offset + 31, 5, 1] = np.nan  # frame 31 at 30 fps; frame 10 after resampling to 10 fps
     joints.flush()
     del joints
-    config = configs.load_config("experiments/vqvae.py:tiny", [f"--config.data.root={broken_copy}"])
+    config = configs.load_config("experiments/tokenizer.py:tiny", [f"--config.data.root={broken_copy}"])
     with pytest.raises(DataError) as info:
         prepare(config, workers=1, progress=False, log=lambda line: None)
     msg = str(info.value)
@@ -260,7 +260,7 @@ def test_deeply_nested_dataset_json_is_a_problem_not_a_crash(broken_copy):
 def test_a_workdir_that_cannot_be_a_folder_is_refused_before_training(tiny_dataset, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    argv = ["train", "--config", "experiments/vqvae.py:tiny", f"--config.data.root={tiny_dataset}"]
+    argv = ["train", "--config", "experiments/tokenizer.py:tiny", f"--config.data.root={tiny_dataset}"]
     assert main(argv + ["--workdir", str(blocker / "w")]) == 2
     assert f"{blocker / 'w'}: cannot be a folder: {blocker} is a file" in _one_line_error(capsys, "train")
     workdir = tmp_path / "w"

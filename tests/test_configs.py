@@ -12,8 +12,8 @@ from scemos_jax.errors import ScemosError
 
 EXP = pathlib.Path(__file__).resolve().parents[1] / "experiments"
 VARIANTS = {
-    "vqvae": ("paper", "released", "synthetic", "tiny", "a1", "a2_16", "a2_64", "a3_voxel", "a4_film",
-              "a4_xattn", "noncausal"),
+    "tokenizer": ("paper", "released", "synthetic", "tiny", "a1", "a2_16", "a2_64", "a3_voxel", "a4_film",
+                  "a4_xattn", "noncausal"),
     "planner": ("paper", "released", "synthetic", "tiny"),
     "refiner": ("paper", "released", "synthetic", "tiny"),
     "evaluator": ("paper", "released", "synthetic", "tiny"),
@@ -42,8 +42,8 @@ def test_every_variant_loads_with_the_common_keys(name):
     assert load_config(f"{EXP}/{name}.py").variant == "paper"  # the default
 
 
-def test_paper_vqvae_has_the_published_hyper_parameters():
-    c = load_config(f"{EXP}/vqvae.py")
+def test_paper_tokenizer_has_the_published_hyper_parameters():
+    c = load_config(f"{EXP}/tokenizer.py")
     assert (c.optimizer.name, c.optimizer.lr, c.batch_size) == ("adam", 1e-5, 128)
     m = c.model
     assert (m.width, m.codebook_size, m.code_dim, m.down_t, m.depth, m.dilation_growth) == (512, 1024, 512, 2, 3, 3)
@@ -57,17 +57,17 @@ def test_paper_vqvae_has_the_published_hyper_parameters():
 
 
 def test_ablations_change_only_their_own_keys():
-    paper = load_config(f"{EXP}/vqvae.py")
+    paper = load_config(f"{EXP}/tokenizer.py")
     expect = {"a1": ["scene.repr", "variant"], "a2_16": ["scene.grid", "variant"],
               "a2_64": ["scene.grid", "variant"], "a3_voxel": ["scene.grid", "scene.repr", "variant"],
               "a4_film": ["scene.fusion", "variant"], "a4_xattn": ["scene.fusion", "variant"],
               "noncausal": ["model.causal", "variant"]}
     for variant, keys in expect.items():
-        assert config_differences(paper, load_config(f"{EXP}/vqvae.py:{variant}")) == keys
+        assert config_differences(paper, load_config(f"{EXP}/tokenizer.py:{variant}")) == keys
 
 
 def test_overrides_are_parsed_to_the_field_type():
-    c = load_config(f"{EXP}/vqvae.py:tiny", [
+    c = load_config(f"{EXP}/tokenizer.py:tiny", [
         "--config.optimizer.lr=1e-4", "--config.total_steps=1e3", "--config.model.causal=false",
         "--config.data.root=/data/x", "--config.model.scene.voxel_widths=(8, 16)", "--config.seed=7"])
     assert c.optimizer.lr == 1e-4 and isinstance(c.optimizer.lr, float)
@@ -88,12 +88,12 @@ def test_overrides_are_parsed_to_the_field_type():
 ])
 def test_bad_overrides_are_clear_errors(override, message):
     with pytest.raises(ScemosError, match=message):
-        load_config(f"{EXP}/vqvae.py:tiny", [override])
+        load_config(f"{EXP}/tokenizer.py:tiny", [override])
 
 
 def test_bad_specs_are_clear_errors(tmp_path):
     with pytest.raises(ScemosError, match="unknown variant"):
-        load_config(f"{EXP}/vqvae.py:nonsense")
+        load_config(f"{EXP}/tokenizer.py:nonsense")
     with pytest.raises(ScemosError, match="not found"):
         load_config(f"{tmp_path}/missing.py")
     (tmp_path / "broken.py").write_text("raise RuntimeError('boom')\n")
@@ -116,14 +116,14 @@ def test_saved_config_round_trips_through_the_workdir(tmp_path):
 def test_command_line_overrides_take_the_config_flag_syntax():
     from scemos_jax.cli import split_overrides
 
-    rest, overrides = split_overrides(["train", "--config", "vqvae:tiny", "--config.seed", "7",
+    rest, overrides = split_overrides(["train", "--config", "tokenizer:tiny", "--config.seed", "7",
                                        "--config.model.causal", "--noconfig.plot_every_checkpoint",
                                        "--config.optimizer.lr=1e-4", "--config.optimizer.warmup_steps", "-1",
                                        "--workdir", "W"])
-    assert rest == ["train", "--config", "vqvae:tiny", "--workdir", "W"]
+    assert rest == ["train", "--config", "tokenizer:tiny", "--workdir", "W"]
     assert overrides == ["seed=7", "model.causal", "plot_every_checkpoint=false", "optimizer.lr=1e-4",
                          "optimizer.warmup_steps=-1"]
-    c = load_config(f"{EXP}/vqvae.py:tiny", [o for o in overrides if "warmup" not in o])
+    c = load_config(f"{EXP}/tokenizer.py:tiny", [o for o in overrides if "warmup" not in o])
     assert c.seed == 7 and c.model.causal is True and c.plot_every_checkpoint is False
 
 
@@ -140,7 +140,7 @@ def test_help_with_a_config_lists_its_keys(capsys):
     from scemos_jax.cli import main
 
     with pytest.raises(SystemExit) as exit_info:
-        main(["train", "--config", "vqvae:tiny", "--help"])
+        main(["train", "--config", "tokenizer:tiny", "--help"])
     out = capsys.readouterr().out
-    assert exit_info.value.code == 0 and "config keys of vqvae:tiny" in out
+    assert exit_info.value.code == 0 and "config keys of tokenizer:tiny" in out
     assert "  optimizer.lr = " in out and "  scene.grid = " in out

@@ -161,8 +161,8 @@ def test_a_second_dataset_writer_is_refused_and_a_killed_one_does_not_block(tmp_
 # ---------------------------------------------------------------------------------- cache
 
 
-def _vqvae_config(root, *more):
-    return load_config(f"{EXP}/vqvae.py:tiny", [f"--config.data.root={root}", *more])
+def _tokenizer_config(root, *more):
+    return load_config(f"{EXP}/tokenizer.py:tiny", [f"--config.data.root={root}", *more])
 
 
 @pytest.mark.parametrize("where", ["root", "inside", "parent"])
@@ -173,7 +173,7 @@ def test_the_cache_is_never_written_among_the_dataset(tmp_path, where):
     cache_dir = {"root": d, "inside": d / "motions" / "cache", "parent": tmp_path}[where]
     before = _tree(tmp_path)
     with pytest.raises(UnsafeOutput, match="config.data.cache_dir .* the dataset"):
-        prepare(_vqvae_config(d, f"--config.data.cache_dir={cache_dir}"), ["motion"], 1, progress=False)
+        prepare(_tokenizer_config(d, f"--config.data.cache_dir={cache_dir}"), ["motion"], 1, progress=False)
     assert _tree(tmp_path) == before
 
 
@@ -182,7 +182,7 @@ def test_a_cache_part_has_one_builder(tmp_path):
     from scemos_jax.features.prepare import prepare
 
     d = write_tiny_dataset(tmp_path / "d")
-    config = _vqvae_config(d)
+    config = _tokenizer_config(d)
     part = cache.part_dir(config, "motion")
     with held_by_child(part) as holder:
         with pytest.raises(FolderInUse, match=f"pid {holder.pid}"):
@@ -212,7 +212,7 @@ def test_keep_checkpoints_below_one_is_refused_up_front(tmp_path, keep):
 
 def test_scemos_train_refuses_keep_checkpoints_0_before_touching_the_workdir(tiny_dataset, tmp_path, capsys):
     w = tmp_path / "w"
-    assert main(["train", "--config", f"{EXP}/vqvae.py:tiny", "--workdir", str(w),
+    assert main(["train", "--config", f"{EXP}/tokenizer.py:tiny", "--workdir", str(w),
                  f"--config.data.root={tiny_dataset}", "--config.keep_checkpoints=0"]) == 2
     assert "keep_checkpoints = 0: must be a positive integer" in _one_line_error(capsys)
     assert not w.exists()
@@ -300,7 +300,7 @@ def test_pipeline_refuses_a_folder_it_did_not_make(tiny_dataset, tmp_path):
     (w / "report.md").write_text("my report")
     with pytest.raises(UnsafeOutput, match=r"not a pipeline workdir.*report\.md"):
         run_pipeline(_pipeline_config(tiny_dataset), w, progress=False, log=lambda line: None)
-    (w / "config.json").write_text('{"task": "vqvae", "total_steps": 3}')  # a training workdir
+    (w / "config.json").write_text('{"task": "tokenizer", "total_steps": 3}')  # a training workdir
     with pytest.raises(UnsafeOutput, match="not a config that scemos pipeline wrote"):
         run_pipeline(_pipeline_config(tiny_dataset), w, progress=False, log=lambda line: None)
     assert sorted(os.listdir(w)) == ["config.json", "report.md"]

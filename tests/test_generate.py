@@ -19,7 +19,7 @@ from scemos_jax.generate import Ablations, generate, load_models  # noqa: E402
 from scemos_jax.generate.loop import integrate  # noqa: E402
 from scemos_jax.generate.sampling import guided_logits, top_k_filter  # noqa: E402
 from scemos_jax.generate.sensing import BatchHeightMaps  # noqa: E402
-from scemos_jax.models.vqvae import MotionVQVAE  # noqa: E402
+from scemos_jax.models.tokenizer import MotionVQVAE  # noqa: E402
 from scemos_jax.motion import MotionOrigin, trajectory_from_features  # noqa: E402
 from scemos_jax.motion.layout import FEATURE_DIM  # noqa: E402
 from scemos_jax.scene.heightmap import HeightMapSampler  # noqa: E402

@@ -20,7 +20,7 @@ from scemos_jax.errors import ScemosError  # noqa: E402
 from scemos_jax.generate import planner_steps  # noqa: E402
 from scemos_jax.bench._random_models import random_models, random_variables  # noqa: E402
 from scemos_jax.generate.sampling import guided_logits  # noqa: E402
-from scemos_jax.models.vqvae import MotionVQVAE, decode_stream  # noqa: E402
+from scemos_jax.models.tokenizer import MotionVQVAE, decode_stream  # noqa: E402
 
 N_TOKENS = 12  # more than the decoder's receptive field needs to show carried state matters
 GRID = 16
@@ -29,7 +29,7 @@ VARIANTS = [("heightmap", "concat", "layer"), ("heightmap", "film", "group"),
             ("heightmap", "cross_attention", "layer"), ("none", "concat", "none")]
 
 
-def _vqvae(repr_, fusion, norm):
+def _tokenizer(repr_, fusion, norm):
     model = MotionVQVAE(width=32, code_dim=16, codebook_size=64, depth=2, norm=norm, scene_repr=repr_,
                         scene_fusion=fusion, scene_grid=GRID, scene_cell_dim=16)
     x = jnp.zeros((1, 4 * N_TOKENS, model.input_dim))
@@ -40,7 +40,7 @@ def _vqvae(repr_, fusion, norm):
 
 @pytest.mark.parametrize("repr_,fusion,norm", VARIANTS)
 def test_streaming_decoder_equals_window_decoding(repr_, fusion, norm):
-    model, variables = _vqvae(repr_, fusion, norm)
+    model, variables = _tokenizer(repr_, fusion, norm)
     rng = np.random.default_rng(0)
     codes = jnp.asarray(rng.integers(0, 64, (2, N_TOKENS)), jnp.int32)
     maps = None if repr_ == "none" else jnp.asarray(rng.uniform(0, 0.6, (2, N_TOKENS, GRID, GRID)), jnp.float32)

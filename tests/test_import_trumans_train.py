@@ -20,8 +20,8 @@ def test_imported_trumans_trains_a_tiny_tokenizer(tmp_path):
                  "--frame-index", "frame_id"]) == 0
     assert main(["check-data", str(data)]) == 0
     overrides = [f"--config.data.root={data}", "--config.total_steps=3", "--config.checkpoint_every=3"]
-    assert main(["prepare", "--config", "experiments/vqvae.py:tiny", *overrides]) == 0
-    assert main(["train", "--config", "experiments/vqvae.py:tiny", "--workdir", str(work), *overrides]) == 0
+    assert main(["prepare", "--config", "experiments/tokenizer.py:tiny", *overrides]) == 0
+    assert main(["train", "--config", "experiments/tokenizer.py:tiny", "--workdir", str(work), *overrides]) == 0
     records = [json.loads(line) for line in (work / "metrics.jsonl").read_text().splitlines() if line.strip()]
     assert [r["step"] for r in records] == [1, 2, 3]
     assert all(math.isfinite(r["loss"]) for r in records)

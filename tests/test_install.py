@@ -63,15 +63,15 @@ def test_wheel_ships_the_experiment_configs_and_runs_from_another_folder(install
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     where = _run([str(env_dir / "bin" / "python"), "-c",
                   "import scemos_jax, scemos_jax.configs as c; print(scemos_jax.__file__); "
-                  "print(c.config_path('vqvae')); print(c.config_path('experiments/scemos.py'))"], cwd=elsewhere, env=env)
-    package_file, vqvae, scemos = where.split()
+                  "print(c.config_path('tokenizer')); print(c.config_path('experiments/scemos.py'))"], cwd=elsewhere, env=env)
+    package_file, tokenizer, scemos = where.split()
     assert str(env_dir) in package_file and str(ROOT) not in package_file  # the wheel, not the checkout
-    assert str(env_dir) in vqvae and str(env_dir) in scemos
+    assert str(env_dir) in tokenizer and str(env_dir) in scemos
 
     scemos_cli = str(env_dir / "bin" / "scemos")
     _run([scemos_cli, "synth", "--out", "ds", "--scenes", "2", "--seed", "1"], cwd=elsewhere, env=env)
-    _run([scemos_cli, "prepare", "--config", "vqvae:tiny", "--config.data.root=ds"], cwd=elsewhere, env=env)
-    _run([scemos_cli, "train", "--config", "vqvae:tiny", "--workdir", "w", "--config.data.root=ds",
+    _run([scemos_cli, "prepare", "--config", "tokenizer:tiny", "--config.data.root=ds"], cwd=elsewhere, env=env)
+    _run([scemos_cli, "train", "--config", "tokenizer:tiny", "--workdir", "w", "--config.data.root=ds",
           "--config.total_steps=2", "--config.log_every=1"], cwd=elsewhere, env=env)
     assert (elsewhere / "w" / "metrics.jsonl").is_file()
     assert any((elsewhere / "w" / "checkpoints").iterdir())

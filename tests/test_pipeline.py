@@ -20,7 +20,7 @@ from scemos_jax.scene.heightmap import HeightMapSampler
 @pytest.fixture(scope="session")
 def prepared(tmp_path_factory):
     root = write_long_dataset(tmp_path_factory.mktemp("pipeline") / "long")
-    config = tiny_config("vqvae", root)
+    config = tiny_config("tokenizer", root)
     prepare(config, workers=1, progress=False, log=lambda _: None)
     return root, config
 
@@ -51,7 +51,7 @@ def test_sequence_motion_root_is_the_true_root(prepared):
 
 def test_window_heightmaps_match_direct_sampling(prepared):
     root, config = prepared
-    records, loader = input_pipeline.make_source(config, "vqvae", "train")
+    records, loader = input_pipeline.make_source(config, "tokenizer", "train")
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     ds = open_dataset(root)
     sampler = HeightMapSampler(ds.scene("room_a").mesh, grid=16, radius=0.6, ceiling_cut=2.0)
@@ -80,14 +80,14 @@ def _take(it, n):
 
 def test_iterator_is_deterministic_and_resumes(prepared):
     _, config = prepared
-    a = input_pipeline.make_train_iterator(config, "vqvae", 4, 0, 1)
-    b = input_pipeline.make_train_iterator(config, "vqvae", 4, 0, 1)
+    a = input_pipeline.make_train_iterator(config, "tokenizer", 4, 0, 1)
+    b = input_pipeline.make_train_iterator(config, "tokenizer", 4, 0, 1)
     first_a, first_b = _take(a, 3), _take(b, 3)
     for x, y in zip(first_a, first_b):
         np.testing.assert_array_equal(x["motion"], y["motion"])
     state = a.get_state()
     expected = _take(a, 4)  # crosses an epoch boundary (fewer than 16 train windows)
-    resumed = input_pipeline.make_train_iterator(config, "vqvae", 4, 0, 1)
+    resumed = input_pipeline.make_train_iterator(config, "tokenizer", 4, 0, 1)
     resumed.set_state(state)
     for x, y in zip(expected, _take(resumed, 4)):
         np.testing.assert_array_equal(x["motion"], y["motion"])
@@ -97,9 +97,9 @@ def test_iterator_is_deterministic_and_resumes(prepared):
 
 def test_seed_changes_the_order(prepared):
     _, config = prepared
-    other = tiny_config("vqvae", str(config.data.root), "--config.data.shuffle_seed=7")
-    x = next(input_pipeline.make_train_iterator(config, "vqvae", 4, 0, 1))["motion"]
-    y = next(input_pipeline.make_train_iterator(other, "vqvae", 4, 0, 1))["motion"]
+    other = tiny_config("tokenizer", str(config.data.root), "--config.data.shuffle_seed=7")
+    x = next(input_pipeline.make_train_iterator(config, "tokenizer", 4, 0, 1))["motion"]
+    y = next(input_pipeline.make_train_iterator(other, "tokenizer", 4, 0, 1))["motion"]
     assert not np.array_equal(x, y)
 
 
@@ -111,10 +111,10 @@ def test_host_shards_are_disjoint_and_cover():
 
 def test_two_hosts_see_different_windows(prepared):
     _, config = prepared
-    records, loader = input_pipeline.make_source(config, "vqvae", "train")
+    records, loader = input_pipeline.make_source(config, "tokenizer", "train")
     seen = []
     for host in range(2):
-        it = input_pipeline.make_train_iterator(config, "vqvae", 1, host, 2)
+        it = input_pipeline.make_train_iterator(config, "tokenizer", 1, host, 2)
         n = len(input_pipeline.host_shard(len(records), host, 2))
         seen.append({next(it)["motion"].tobytes() for _ in range(n)})
     assert not seen[0] & seen[1]
@@ -124,7 +124,7 @@ def test_two_hosts_see_different_windows(prepared):
 
 def test_eval_iterator_pads_to_fixed_shapes(prepared):
     _, config = prepared
-    batches = list(input_pipeline.make_eval_iterator(config, "vqvae", 4))
+    batches = list(input_pipeline.make_eval_iterator(config, "tokenizer", 4))
     assert all(b["motion"].shape == (4, 80, 263) for b in batches)
     weights = np.concatenate([b["weight"] for b in batches])
     val_windows = len(input_pipeline.window_records(cache.MotionCache(cache.part_dir(config, "motion")), "val", 80, 4))
@@ -136,13 +136,13 @@ def test_eval_iterator_pads_to_fixed_shapes(prepared):
 def test_worker_processes_give_the_same_batches_and_resume(prepared):
     """grain worker processes re-import scemos_jax and jax (tens of seconds on the shared 2 cores)."""
     _, config = prepared
-    workers = tiny_config("vqvae", str(config.data.root), "--config.data.num_workers=1")
-    a, b = input_pipeline.make_train_iterator(workers, "vqvae", 4), input_pipeline.make_train_iterator(config, "vqvae", 4)
+    workers = tiny_config("tokenizer", str(config.data.root), "--config.data.num_workers=1")
+    a, b = input_pipeline.make_train_iterator(workers, "tokenizer", 4), input_pipeline.make_train_iterator(config, "tokenizer", 4)
     for x, y in zip(_take(a, 2), _take(b, 2)):
         np.testing.assert_array_equal(x["heightmap"], y["heightmap"])
     state = a.get_state()
     expected = _take(a, 2)
-    resumed = input_pipeline.make_train_iterator(workers, "vqvae", 4)
+    resumed = input_pipeline.make_train_iterator(workers, "tokenizer", 4)
     resumed.set_state(state)
     for x, y in zip(expected, _take(resumed, 2)):
         np.testing.assert_array_equal(x["motion"], y["motion"])

@@ -25,12 +25,12 @@ def dataset(tmp_path_factory):
 
 
 def test_keys_change_with_their_inputs(dataset):
-    base = tiny_config("vqvae", dataset)
+    base = tiny_config("tokenizer", dataset)
     key = {p: cache.part_key(base, p) for p in ("motion", "heightmap", "text")}
-    fps = tiny_config("vqvae", dataset, "--config.data.fps=15")
+    fps = tiny_config("tokenizer", dataset, "--config.data.fps=15")
     assert cache.part_key(fps, "motion") != key["motion"]
     assert cache.part_key(fps, "heightmap") != key["heightmap"]  # built from the motion part
-    grid = tiny_config("vqvae", dataset, "--config.scene.grid=32")
+    grid = tiny_config("tokenizer", dataset, "--config.scene.grid=32")
     assert cache.part_key(grid, "motion") == key["motion"] and cache.part_key(grid, "heightmap") != key["heightmap"]
     text = tiny_config("planner", dataset, "--config.data.text_len=12")
     assert cache.part_key(text, "text") != cache.part_key(tiny_config("planner", dataset), "text")
@@ -52,12 +52,12 @@ def test_dataset_identity_follows_content(dataset, tmp_path):
 
 
 def test_missing_cache_names_the_prepare_command(dataset):
-    config = tiny_config("vqvae", dataset, "--config.data.fps=20")
+    config = tiny_config("tokenizer", dataset, "--config.data.fps=20")
     with pytest.raises(ScemosError) as err:
         cache.check_cache(config)
     message = str(err.value)
     assert "lacks motion" in message
-    assert message.endswith(f"run: scemos prepare --config vqvae:tiny "
+    assert message.endswith(f"run: scemos prepare --config tokenizer:tiny "
                             f"--config.data.root={dataset} --config.data.fps=20")
 
 
@@ -80,7 +80,7 @@ def test_prepare_builds_once_then_is_a_no_op(dataset, capsys):
 
 
 def test_prepare_resumes_from_finished_chunks(dataset, tmp_path):
-    config = tiny_config("vqvae", dataset)
+    config = tiny_config("tokenizer", dataset)
     config.data.cache_dir = str(tmp_path / "cache")  # a fresh cache beside the shared dataset
     directory = cache.part_dir(config, "motion")
     os.makedirs(os.path.join(directory, "parts"))

@@ -24,7 +24,7 @@ from scemos_jax.models.registry import build_model
 def tokenized(tmp_path_factory):
     base = tmp_path_factory.mktemp("tokenize")
     root = write_long_dataset(base / "long")
-    config = tiny_config("vqvae", root)
+    config = tiny_config("tokenizer", root)
     prepare(config, workers=1, progress=False, log=lambda _: None)
     workdir, state = save_untrained_tokenizer(config, base / "vq")
     assert cli.main(["tokenize", "--workdir", workdir, "--no-progress"]) == 0
@@ -49,7 +49,7 @@ def test_tokens_cover_every_sequence(tokenized, capsys):
     assert store.recon.shape == (4 * store.codes.shape[0], 263) and np.isfinite(store.recon).all()
     assert 0 <= store.codes.min() and store.codes.max() < 32
     # the first window of a sequence, encoded directly, gives the stored codes
-    model = build_model("vqvae", config)
+    model = build_model("tokenizer", config)
     variables = {"params": state.params, **state.extra}
     rows = motion.rows(motion.by_id["a_long"])
     x = (np.asarray(motion.features[rows.start:rows.start + 80]) - motion.stats.mean) / motion.stats.std
@@ -207,14 +207,14 @@ def test_tokenize_the_best_checkpoint(tokenized, tmp_path, capsys):
     step_dtype = np.asarray(state.step).dtype  # the digest covers dtypes: keep the state's
     best = state.replace(step=np.asarray(3, step_dtype), params=jax.tree.map(lambda p: -p, state.params))
     ckpt = Checkpointer(w, 1, folder=BEST_FOLDER)
-    ckpt.save(best, input_pipeline.make_train_iterator(config, "vqvae", 2, 0, 1), configs.config_to_json(config))
+    ckpt.save(best, input_pipeline.make_train_iterator(config, "tokenizer", 2, 0, 1), configs.config_to_json(config))
     ckpt.close()
     assert cli.main(["tokenize", "--workdir", w, "--checkpoint", "best", "--no-progress"]) == 0
     step, digest = checkpoint_identity(w, "best")
     out = tokens_dir(w, which="best")
     assert step == 3 and out.endswith(f"step3-{digest[:12]}") and capsys.readouterr().out.strip().endswith(out)
     assert not os.path.isdir(tokens_dir(w))  # the newest checkpoint's tokens were not made
-    model = build_model("vqvae", config)
+    model = build_model("tokenizer", config)
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     rows = motion.rows(motion.by_id["a_long"])
     x = (np.asarray(motion.features[rows.start:rows.start + 80]) - motion.stats.mean) / motion.stats.std

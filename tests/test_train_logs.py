@@ -143,16 +143,16 @@ def test_truncate_metrics_drops_records_after_the_restored_step(tmp_path):
 
 
 def test_schedule_warms_up_then_decays():
-    c = load_config(f"{EXP}/vqvae.py:tiny", ["--config.optimizer.warmup_steps=4", "--config.optimizer.lr=1.0"])
+    c = load_config(f"{EXP}/tokenizer.py:tiny", ["--config.optimizer.warmup_steps=4", "--config.optimizer.lr=1.0"])
     lr = learning_rate_schedule(c.optimizer, total_steps=20)
     values = [float(lr(i)) for i in range(20)]
     assert values[0] == pytest.approx(0.25) and values[4] == pytest.approx(1.0)
     assert all(a <= b + 1e-7 for a, b in zip(values[:4], values[1:5]))
     assert all(a >= b - 1e-7 for a, b in zip(values[4:], values[5:])) and values[-1] < 0.05
-    const = load_config(f"{EXP}/vqvae.py")
+    const = load_config(f"{EXP}/tokenizer.py")
     assert float(learning_rate_schedule(const.optimizer, 100)(50)) == pytest.approx(1e-5)
     with pytest.raises(ScemosError, match="decay"):
-        learning_rate_schedule(load_config(f"{EXP}/vqvae.py", ["--config.optimizer.decay=linear"]).optimizer, 10)
+        learning_rate_schedule(load_config(f"{EXP}/tokenizer.py", ["--config.optimizer.decay=linear"]).optimizer, 10)
 
 
 def test_batch_must_split_over_devices():
@@ -185,8 +185,8 @@ def test_scemos_train_with_a_missing_dataset_exits_2(tmp_path, capfd):
 
 
 def test_scemos_train_reports_config_errors(tmp_path, capfd):
-    assert cli_main(["train", "--config", f"{EXP}/vqvae.py:tiny", "--workdir", str(tmp_path),
+    assert cli_main(["train", "--config", f"{EXP}/tokenizer.py:tiny", "--workdir", str(tmp_path),
                      "--config.optimizer.lrr=1"]) == 2
     assert "unknown config key 'optimizer.lrr'" in capfd.readouterr().err
-    assert cli_main(["train", "--config", f"{EXP}/vqvae.py:tiny", "--workdir", str(tmp_path)]) == 2
+    assert cli_main(["train", "--config", f"{EXP}/tokenizer.py:tiny", "--workdir", str(tmp_path)]) == 2
     assert "data.root" in capfd.readouterr().err

@@ -49,9 +49,9 @@ def dataset(tmp_path_factory):
     from scemos_jax.train import input_pipeline
 
     root = write_long_dataset(tmp_path_factory.mktemp("multiprocess") / "long")
-    config = tiny_config("vqvae", root, *OVERRIDES)
+    config = tiny_config("tokenizer", root, *OVERRIDES)
     prepare(config, workers=1, progress=False, log=lambda _: None)
-    records, _ = input_pipeline.make_source(config, "vqvae", "train")
+    records, _ = input_pipeline.make_source(config, "tokenizer", "train")
     assert len(records) == config.batch_size == 6  # the layout the comparison rests on (module docstring)
     return root
 
@@ -63,7 +63,7 @@ def _free_port() -> int:
 
 
 def _train_argv(root: str, workdir: pathlib.Path) -> list[str]:
-    return [sys.executable, "-c", SCEMOS, "train", "--config", "vqvae:tiny", "--workdir", str(workdir),
+    return [sys.executable, "-c", SCEMOS, "train", "--config", "tokenizer:tiny", "--workdir", str(workdir),
             "--no-progress", f"--config.data.root={root}", *OVERRIDES]
 
 
@@ -103,8 +103,8 @@ def test_two_processes_of_scemos_train_match_one_and_restore_in_one(dataset, tmp
     step_dir = multi / "checkpoints" / str(STEPS)
     assert sorted(p.name for p in (step_dir / "data").glob("process_*.json")) == [
         "process_0-of-2.json", "process_1-of-2.json"]
-    _, two_vars = restore_model(multi, expected_task="vqvae")  # checks the state's digest too
-    _, one_vars = restore_model(single, expected_task="vqvae")
+    _, two_vars = restore_model(multi, expected_task="tokenizer")  # checks the state's digest too
+    _, one_vars = restore_model(single, expected_task="tokenizer")
     two_leaves = jax.tree_util.tree_leaves_with_path(two_vars["params"])
     one_leaves = dict(jax.tree_util.tree_leaves_with_path(one_vars["params"]))
     assert len(two_leaves) == len(one_leaves) > 0
@@ -176,7 +176,7 @@ def test_validation_with_uneven_host_shards_evaluates_as_many_batches_on_every_p
     (["--distributed", "slurm"], "the only value is 'auto'"),
 ])
 def test_half_given_or_bad_flags_are_one_line_errors_before_any_work(tmp_path, capfd, argv, message):
-    code = cli_main(["train", "--config", "vqvae:tiny", "--workdir", str(tmp_path / "w"), *argv])
+    code = cli_main(["train", "--config", "tokenizer:tiny", "--workdir", str(tmp_path / "w"), *argv])
     err = capfd.readouterr().err.strip()
     assert code == 2 and message in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "w").exists()

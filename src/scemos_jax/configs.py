@@ -1,4 +1,4 @@
-"""Experiment configs: load `experiments/FILE.py[:variant]` (or a shipped one by name, `vqvae:tiny`),
+"""Experiment configs: load `experiments/FILE.py[:variant]` (or a shipped one by name, `tokenizer:tiny`),
 apply overrides in ml_collections' config-flag syntax (`--config.a.b=value`, `--config.a.b value`,
 `--config.flag`, `--noconfig.flag`; the command line turns them into `a.b=value` strings), save.
 
@@ -7,6 +7,10 @@ are parsed to the type of the field they replace, so `--config.optimizer.lr=1e-4
 `--config.model.causal=false` becomes a bool; an unknown key is an error that names it. Values that
 cannot run (a batch size of 0, total_steps <= 0, a negative keep_checkpoints) are refused by
 `validate_config` when the config is loaded, before any command does work.
+
+Every config read (a config file, a workdir's config.json, an exported model's) passes through
+`config_from_dict`, which spells a renamed task (RENAMED_TASKS) today's way, so workdirs and weights
+made before the rename keep loading; the old shipped config names are refused with the new one.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from scemos_jax.errors import ScemosError
 from scemos_jax.io_utils import atomic_write_text  # noqa: F401
 
 CONFIG_FILENAME = "config.json"
+# Old `config.task` -> today's; each shipped config file is named after its task, so also old file names.
+RENAMED_TASKS = {"vqvae": "tokenizer"}
 
 _TRUE = {"true", "1", "yes", "on"}
 _FALSE = {"false", "0", "no", "off"}
@@ -34,7 +40,7 @@ _FALSE = {"false", "0", "no", "off"}
 
 def _split_spec(spec: str) -> tuple[str, str | None]:
     # A Windows drive letter never occurs here; the last ':' after '.py' or after a bare name
-    # ("vqvae:tiny") separates the variant.
+    # ("tokenizer:tiny") separates the variant.
     path, sep, variant = spec.rpartition(":")
     if not sep or not (path.endswith(".py") or _is_bare_name(path)):
         path, variant = spec, None
@@ -54,7 +60,7 @@ def shipped_configs_dir() -> pathlib.Path:
 
 def config_path(name: str) -> pathlib.Path:
     """The config file `name` means: an existing file as given; else a shipped config named
-    `vqvae`, `vqvae.py` or `experiments/vqvae.py` (so the README's commands work from any folder)."""
+    `tokenizer`, `tokenizer.py` or `experiments/tokenizer.py` (so the README's commands work from any folder)."""
     path = pathlib.Path(name)
     if path.is_file():
         return path
@@ -63,9 +69,13 @@ def config_path(name: str) -> pathlib.Path:
         shipped = shipped_configs_dir() / f"{pathlib.Path(stem).name}.py"
         if shipped.is_file():
             return shipped
+        renamed = RENAMED_TASKS.get(pathlib.Path(stem).name)
+        if renamed:
+            raise ScemosError(f"config {name} was renamed: use {path.with_name(renamed + path.suffix)} "
+                              "(the same variants)")
     names = sorted(p.stem for p in shipped_configs_dir().glob("*.py") if p.stem not in ("__init__", "common"))
     raise ScemosError(f"config file not found: {name} (shipped configs: {', '.join(names)}; "
-                      "name one as e.g. vqvae:tiny)")
+                      "name one as e.g. tokenizer:tiny)")
 
 
 def _import_config_module(path: pathlib.Path):
@@ -92,7 +102,7 @@ def _import_config_module(path: pathlib.Path):
 
 
 def load_config(spec: str, overrides: Iterable[str] = ()) -> ml_collections.ConfigDict:
-    """Build the config named by `spec` ("experiments/vqvae.py:tiny") and apply `overrides`."""
+    """Build the config named by `spec` ("experiments/tokenizer.py:tiny") and apply `overrides`."""
     name, variant = _split_spec(spec)
     path = config_path(name)
     module = _import_config_module(path)
@@ -104,7 +114,7 @@ def load_config(spec: str, overrides: Iterable[str] = ()) -> ml_collections.Conf
         raise ScemosError(f"config {path}: variant {variant!r}: {exc}") from exc
     if not isinstance(config, ml_collections.ConfigDict):
         raise ScemosError(f"config {path}: get_config must return an ml_collections.ConfigDict")
-    config = ml_collections.ConfigDict(config.to_dict())
+    config = config_from_dict(config.to_dict())
     apply_overrides(config, overrides)
     return config
 
@@ -245,7 +255,19 @@ def config_from_workdir(workdir: os.PathLike) -> ml_collections.ConfigDict:
         raise ScemosError(f"{path}: not valid JSON ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict):
         raise ScemosError(f"{path}: must be a JSON object")
-    return ml_collections.ConfigDict(data)
+    return config_from_dict(data)
+
+
+def config_from_dict(data: dict) -> ml_collections.ConfigDict:
+    """A ConfigDict of a config read from a file, every `task` at any depth (a pipeline config nests
+    model configs) named as today (RENAMED_TASKS: a tokenizer saved as "vqvae" reads as "tokenizer")."""
+    def current(value):
+        if not isinstance(value, dict):
+            return value
+        return {k: RENAMED_TASKS.get(v, v) if k == "task" and isinstance(v, str) else current(v)
+                for k, v in value.items()}
+
+    return ml_collections.ConfigDict(current(data))
 
 
 def config_differences(a: ml_collections.ConfigDict, b: ml_collections.ConfigDict) -> list[str]:

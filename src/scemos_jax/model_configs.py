@@ -16,7 +16,7 @@ from scemos_jax import workdir as layout
 from scemos_jax.errors import ScemosError
 
 SHARED_DATA_KEYS = ("root", "cache_dir", "fps", "num_workers")
-MODEL_BLOCKS = {"tokenizer": "vqvae", "planner": "planner", "refiner": "refiner", "evaluator": "evaluator"}
+MODEL_BLOCKS = layout.MODELS  # each block named after its config.task
 # Read with their best checkpoint under checkpoint = "best" (the evaluator, the metric's yardstick,
 # always with its newest, so reports of either choice share one scale).
 BEST_READ = ("tokenizer", "planner", "refiner")
@@ -52,9 +52,9 @@ def check_pipeline_config(config: ml_collections.ConfigDict) -> None:
             raise ScemosError(f"pipeline config lacks the {name!r} block (use experiments/scemos.py)")
     if not str(config.data.get("root", "")):
         raise ScemosError("config.data.root is not set; pass --config.data.root=DATA")
-    for name, task in MODEL_BLOCKS.items():
-        if config[name].get("task") != task:
-            raise ScemosError(f"config.{name}.task must be {task!r}, got {config[name].get('task')!r}")
+    for name in MODEL_BLOCKS:
+        if config[name].get("task") != name:
+            raise ScemosError(f"config.{name}.task must be {name!r}, got {config[name].get('task')!r}")
     k_vq, k_pl = int(config.tokenizer.model.codebook_size), int(config.planner.model.codebook_size)
     if k_vq != k_pl:
         raise ScemosError(f"config.planner.model.codebook_size={k_pl} differs from the tokenizer's {k_vq}")

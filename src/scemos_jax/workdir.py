@@ -17,8 +17,8 @@ import pathlib
 
 STATS = "stats.npz"
 TOKENIZER, PLANNER, REFINER, EVALUATOR = "tokenizer", "planner", "refiner", "evaluator"
-# The `config.task` each model folder was trained with (the tokenizer's is `vqvae`).
-EXPECTED_TASK = {TOKENIZER: "vqvae", PLANNER: "planner", REFINER: "refiner", EVALUATOR: "evaluator"}
+# The model folders; each is named after the `config.task` it was trained with.
+MODELS = (TOKENIZER, PLANNER, REFINER, EVALUATOR)
 BASELINES = "baselines"
 A1 = "a1"
 MANIFEST = "manifest.json"

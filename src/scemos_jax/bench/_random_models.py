@@ -41,14 +41,14 @@ def _variables(config, seed: int):
 
 
 def random_models(variant: str = "paper", text_encoder=None, seed: int = 0) -> Models:
-    """Models of `variant` of the shipped configs vqvae, planner and refiner, with random weights.
+    """Models of `variant` of the shipped configs tokenizer, planner and refiner, with random weights.
 
     text_encoder: anything with `.encode(texts, max_length)`; its width must be the planner config's
     encoders.text_dim (MiniLM's 384 by default). Statistics are identity (mean 0, std 1).
     """
     from scemos_jax.models.registry import build_model
 
-    vq_cfg = load_config(f"vqvae:{variant}")
+    vq_cfg = load_config(f"tokenizer:{variant}")
     pl_cfg = load_config(f"planner:{variant}")
     rf_cfg = load_config(f"refiner:{variant}")
     if text_encoder is None:
@@ -66,7 +66,7 @@ def random_models(variant: str = "paper", text_encoder=None, seed: int = 0) -> M
     vq_vars, pl_params, rf_params = jax.device_put((_variables(vq_cfg, seed), _variables(pl_cfg, seed + 1)["params"],
                                                     _variables(rf_cfg, seed + 2)["params"]))
     return Models(
-        vqvae=build_model("vqvae", vq_cfg), vqvae_vars=vq_vars,
+        vqvae=build_model("tokenizer", vq_cfg), vqvae_vars=vq_vars,
         planner=planner, planner_params=pl_params,
         refiner=build_model("refiner", rf_cfg), refiner_params=rf_params,
         stats=stats, text_encoder=text_encoder, image_encoder=None,

@@ -9,7 +9,7 @@ motion. At paper size those weights are about 100 MB of float32 per token, so th
 memory bandwidth, not FLOPs; the gap between `token_loop_s` and this floor is what the loop itself
 (attention over the cache, sampling, the decoder, the host) adds.
 
-Models: experiments/{vqvae,planner,refiner}.py at the variant of `--config` (default "paper"; e.g.
+Models: experiments/{tokenizer,planner,refiner}.py at the variant of `--config` (default "paper"; e.g.
 `--config experiments/planner.py:tiny` takes "tiny"), random weights (timing only), MiniLM text.
 The scene is `bench/sensing.bench_room()`; the batch uses 32 separate copies of it (32 tiles in
 one Embree scene, 32 BEV renderers). Every number is the best of `--repeats` after a warm-up.

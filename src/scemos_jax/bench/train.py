@@ -1,4 +1,4 @@
-"""`scemos bench train --config experiments/vqvae.py --config.batch_size=32`: training throughput.
+"""`scemos bench train --config experiments/tokenizer.py --config.batch_size=32`: training throughput.
 
 One record, two measurements of the same jitted step:
 
@@ -219,7 +219,7 @@ def measure(config, repeats: int) -> dict:
 def run(args) -> list[dict]:
     from scemos_jax.configs import load_config
 
-    spec = args.config or "vqvae"
+    spec = args.config or "tokenizer"
     config = load_config(spec, getattr(args, "config_overrides", []))
     record = measure(config, getattr(args, "repeats", 3))
     record["config"] = spec

@@ -1,4 +1,4 @@
-"""`scemos train --config experiments/vqvae.py:tiny --workdir W [--config.x=y ...]`: train one model."""
+"""`scemos train --config experiments/tokenizer.py:tiny --workdir W [--config.x=y ...]`: train one model."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ TAKES_CONFIG_OVERRIDES = True  # --config.KEY=VALUE applies to its config
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--config", required=True, help="a config file experiments/FILE.py[:variant], or a shipped one by name, e.g. vqvae:tiny")
+    parser.add_argument("--config", required=True, help="a config file experiments/FILE.py[:variant], or a shipped one by name, e.g. tokenizer:tiny")
     parser.add_argument("--workdir", required=True, help="folder for checkpoints, metrics.jsonl, events and plots")
     parser.add_argument("--force", action="store_true",
                         help="continue a workdir even though it was trained with a different config")

@@ -213,7 +213,7 @@ def parts_needed(config) -> list[str]:
     """The cache parts that training `config.task` reads."""
     task = str(config.get("task", ""))
     parts = ["motion"]
-    if task == "vqvae" and config.scene.repr == "heightmap" and bool(_get(config.data, "cache_heightmaps", False)):
+    if task == "tokenizer" and config.scene.repr == "heightmap" and bool(_get(config.data, "cache_heightmaps", False)):
         parts.append("heightmap")
     if task in ("planner", "evaluator"):
         parts.append("text")

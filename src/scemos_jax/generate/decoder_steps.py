@@ -1,7 +1,7 @@
 """The decoder's side of the loop as pure, jit-able functions over a small state pytree.
 
 State `dec` per motion: the W-token window of codes and maps, the next write position `pos`, and the
-streaming decoder's cache (`models.vqvae.decode_stream`: each causal conv's last inputs).
+streaming decoder's cache (`models.tokenizer.decode_stream`: each causal conv's last inputs).
 While every motion's window still has room (pos < W for all rows), token t is decoded by streaming:
 one token's work, equal to decoding the window. Once any window is full it slides by one per token
 (each token keeps W − 1 tokens of history, as in training), which streaming cannot express, so from
@@ -16,7 +16,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from scemos_jax.models.vqvae import MotionVQVAE, decode_stream
+from scemos_jax.models.tokenizer import MotionVQVAE, decode_stream
 
 
 def initial_state(vq: MotionVQVAE, vq_vars: Any, batch: int, window: int, grid: int, uses_maps: bool) -> dict:

@@ -3,7 +3,7 @@
 Layout read (the pipeline writes it; each subfolder is a `scemos train` workdir with `config.json`
 and orbax checkpoints under `checkpoints/<step>`):
 
-    W/tokenizer/   the motion VQ-VAE        (config.task == "vqvae")
+    W/tokenizer/   the motion tokenizer     (config.task == "tokenizer")
     W/planner/     the motion planner       (config.task == "planner")
     W/refiner/     the trajectory refiner   (config.task == "refiner"; optional, see `require_refiner`)
     W/stats.npz    normalisation statistics of the training split (motion.save_stats)
@@ -22,14 +22,14 @@ from typing import Any
 
 from scemos_jax.errors import DataError, ScemosError
 from scemos_jax.motion.normalize import NormStats, load_stats
-from scemos_jax.workdir import EXPECTED_TASK, PLANNER, REFINER, STATS, TOKENIZER
+from scemos_jax.workdir import PLANNER, REFINER, STATS, TOKENIZER
 
 
 @dataclasses.dataclass
 class Models:
     """Everything generation needs. Variables are plain pytrees; the encoders are host objects.
 
-    vqvae_vars: {"params", "codebook"}; planner_params, refiner_params: param trees (refiner may be
+    vqvae, vqvae_vars: the tokenizer and its {"params", "codebook"}; planner_params, refiner_params: param trees (refiner may be
     None: no refinement). text_encoder: `.encode(texts, max_length) -> (B, L, D), (B, L)`;
     image_encoder: `.encode(uint8 (B, S, S, 3)) -> (B, 49, D)` when the planner takes features, None
     when it has its own BEV CNN. fps: model frame rate; grid, radius, ceiling_cut: height maps;
@@ -103,11 +103,11 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
     if missing:
         raise DataError(f"{root}: not a complete pipeline workdir; missing {', '.join(missing)} "
                         "(run `scemos pipeline` first)")
-    vq_cfg, vq_vars = restore_model(root / TOKENIZER, expected_task=EXPECTED_TASK[TOKENIZER], which=which)
-    pl_cfg, pl_vars = restore_model(root / PLANNER, expected_task=EXPECTED_TASK[PLANNER], which=which)
+    vq_cfg, vq_vars = restore_model(root / TOKENIZER, expected_task=TOKENIZER, which=which)
+    pl_cfg, pl_vars = restore_model(root / PLANNER, expected_task=PLANNER, which=which)
     refiner = None
     if (root / REFINER).is_dir():
-        refiner = restore_model(root / REFINER, expected_task=EXPECTED_TASK[REFINER], which=which)
+        refiner = restore_model(root / REFINER, expected_task=REFINER, which=which)
     return _assemble(root, (vq_cfg, vq_vars), (pl_cfg, pl_vars), refiner, load_stats(root / STATS), text_encoder,
                      workdir=str(root))
 
@@ -141,11 +141,11 @@ def _assemble(root: pathlib.Path, tokenizer, planner, refiner, stats: NormStats,
     refiner_model = refiner_params = None
     if refiner is not None:
         refiner_model, refiner_params = build_model("refiner", refiner[0]), refiner[1]["params"]
-    vqvae = build_model("vqvae", vq_cfg)
+    vq = build_model("tokenizer", vq_cfg)
     planner = build_model("planner", pl_cfg)
-    if int(planner.codebook_size) != int(vqvae.codebook_size):
-        raise DataError(f"{root}: planner codebook_size {planner.codebook_size} != tokenizer's {vqvae.codebook_size}")
-    if not vqvae.causal:
+    if int(planner.codebook_size) != int(vq.codebook_size):
+        raise DataError(f"{root}: planner codebook_size {planner.codebook_size} != tokenizer's {vq.codebook_size}")
+    if not vq.causal:
         raise DataError(f"{root / TOKENIZER}: generation needs a causal decoder (model.causal = true)")
     if vq_cfg.scene.repr == "voxel":
         raise ScemosError(f"{root / TOKENIZER}: scene.repr 'voxel' is not supported by generation (height maps only)")
@@ -154,7 +154,7 @@ def _assemble(root: pathlib.Path, tokenizer, planner, refiner, stats: NormStats,
     seq = int(data.get("sequence_tokens", 2 * window))
     sampling = pl_cfg.get("sampling")
     return Models(
-        vqvae=vqvae, vqvae_vars=vq_vars, planner=planner, planner_params=pl_vars["params"],
+        vqvae=vq, vqvae_vars=vq_vars, planner=planner, planner_params=pl_vars["params"],
         refiner=refiner_model, refiner_params=refiner_params, stats=stats,
         text_encoder=text_encoder if text_encoder is not None else _text_encoder(pl_cfg),
         image_encoder=None if planner.bev_encoder == "cnn" else _image_encoder(pl_cfg),

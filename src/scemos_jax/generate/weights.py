@@ -34,7 +34,7 @@ VERSION = 1
 MANIFEST = "weights.json"
 PIPELINE = "pipeline.json"
 A1 = "a1"  # the baseline's subfolder
-MODELS = (layout.TOKENIZER, layout.PLANNER, layout.REFINER, layout.EVALUATOR)
+MODELS = layout.MODELS
 A1_MODELS = (layout.TOKENIZER, layout.PLANNER, layout.REFINER)
 DTYPES = ("float16", "bfloat16", "float32")
 MAX_MB = 30.0  # the release ships in the repository: keep it small
@@ -158,7 +158,7 @@ def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", wi
     files: dict[str, bytes] = {}
     for name, train_dir in _models(w, with_a1):
         step, digest = checkpoint_identity(train_dir, which)
-        config, variables = restore_model(train_dir, expected_task=layout.EXPECTED_TASK[name.split("/")[-1]],
+        config, variables = restore_model(train_dir, expected_task=name.split("/")[-1],
                                           step=step, which=which)
         files[f"{name}.safetensors"] = encode_variables(variables, dtype)
         info = {"model": name, "task": str(config.task), "config": json.loads(configs.config_to_json(config)),
@@ -269,14 +269,15 @@ class Export:
 
     def model(self, name: str) -> tuple[dict, object, dict]:
         """(info of <name>.json, its config as a ConfigDict, variables float32) of one exported model."""
-        import ml_collections
+        from scemos_jax import configs
 
         info = json.loads(self.read(f"{name}.json"))
-        expected = layout.EXPECTED_TASK[name.split("/")[-1]]
-        if info.get("task") != expected:
+        config = configs.config_from_dict(info["config"])  # an export made before a task's rename too
+        expected = name.split("/")[-1]  # each model is named after its task
+        if config.get("task") != expected:
             raise DataError(f"{self.folder / name}.json: task is {info.get('task')!r}, expected {expected!r}")
         variables = decode_variables(self.read(f"{name}.safetensors"), self.folder / f"{name}.safetensors")
-        return info, ml_collections.ConfigDict(info["config"]), variables
+        return info, config, variables
 
     def stats(self, part: str = ""):
         """The normalisation statistics (motion.normalize.NormStats) of the export or of its `part` (a1)."""
@@ -287,6 +288,6 @@ class Export:
         return load_stats(self.folder / rel)
 
     def pipeline_config(self):
-        import ml_collections
+        from scemos_jax import configs
 
-        return ml_collections.ConfigDict(json.loads(self.read(PIPELINE)))
+        return configs.config_from_dict(json.loads(self.read(PIPELINE)))

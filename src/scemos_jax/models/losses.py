@@ -110,7 +110,7 @@ def root_trajectory_terms(recon: jax.Array, target: jax.Array, mask: jax.Array, 
     return pos, yaw
 
 
-def vqvae_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
+def tokenizer_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
                lambda_rec: float = 1.0, lambda_vel: float = 0.5, beta: float = 0.1,
                group_weights: Mapping[str, float] | None = None, lambda_root_pos: float = 0.0,
                lambda_root_yaw: float = 0.0, fps: float | None = None) -> tuple[jax.Array, tuple[dict, Any]]:

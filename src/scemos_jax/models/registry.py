@@ -17,11 +17,11 @@ from scemos_jax.models import losses
 from scemos_jax.models.evaluator import MotionEvaluator
 from scemos_jax.models.planner import MotionPlanner
 from scemos_jax.models.refiner import TrajectoryRefiner
-from scemos_jax.models.vqvae import MotionVQVAE
+from scemos_jax.models.tokenizer import MotionVQVAE
 
 _IGNORED = {"name", "loss"}  # a model block may carry its loss weights and a name beside the fields
 
-VQVAE_KEYS = {"width": "width", "code_dim": "code_dim", "codebook_size": "codebook_size",
+TOKENIZER_KEYS = {"width": "width", "code_dim": "code_dim", "codebook_size": "codebook_size",
               "down_t": "down_t", "depth": "depth", "dilation_growth": "dilation_growth", "norm": "norm",
               "act": "act", "causal": "causal", "encoder_causal": "encoder_causal",
               "ema_decay": "ema_decay", "dead_fraction": "dead_fraction", "input_dim": "input_dim"}
@@ -36,7 +36,7 @@ REFINER_KEYS = {k: k for k in ("width", "num_stacks", "depth", "dilation_growth"
 EVALUATOR_KEYS = {k: k for k in ("input_dim", "width", "num_layers", "num_heads", "embed_dim", "dropout",
                                  "temperature", "learn_temperature")}
 LOSS_KEYS = {
-    "vqvae": ("lambda_rec", "lambda_vel", "beta", "group_weights", "lambda_root_pos", "lambda_root_yaw"),
+    "tokenizer": ("lambda_rec", "lambda_vel", "beta", "group_weights", "lambda_root_pos", "lambda_root_yaw"),
     "planner": ("p_drop_text", "p_drop_bev", "p_drop_both", "goal_weight"),
     "refiner": ("lambda_r", "lambda_v"),
     "evaluator": (),
@@ -74,11 +74,11 @@ def _fields(cfg: Mapping[str, Any], table: Mapping[str, str], what: str) -> dict
     return out
 
 
-def build_vqvae(cfg: Any) -> MotionVQVAE:
-    """MotionVQVAE from a block with the keys of VQVAE_KEYS and a `scene` sub-block (SCENE_KEYS)."""
+def build_tokenizer(cfg: Any) -> MotionVQVAE:
+    """MotionVQVAE from a block with the keys of TOKENIZER_KEYS and a `scene` sub-block (SCENE_KEYS)."""
     d = _as_dict(cfg)
     scene = d.pop("scene", {}) or {}
-    return MotionVQVAE(**_fields(d, VQVAE_KEYS, "vqvae"), **_fields(scene, SCENE_KEYS, "vqvae.scene"))
+    return MotionVQVAE(**_fields(d, TOKENIZER_KEYS, "tokenizer"), **_fields(scene, SCENE_KEYS, "tokenizer.scene"))
 
 
 def build_planner(cfg: Any) -> MotionPlanner:
@@ -97,14 +97,14 @@ def build_evaluator(cfg: Any) -> MotionEvaluator:
 
 
 BUILDERS: dict[str, Callable[[Any], Any]] = {
-    "vqvae": build_vqvae, "planner": build_planner, "refiner": build_refiner, "evaluator": build_evaluator}
+    "tokenizer": build_tokenizer, "planner": build_planner, "refiner": build_refiner, "evaluator": build_evaluator}
 LOSSES: dict[str, Callable[..., Any]] = {
-    "vqvae": losses.vqvae_loss, "planner": losses.planner_loss,
+    "tokenizer": losses.tokenizer_loss, "planner": losses.planner_loss,
     "refiner": losses.refiner_loss, "evaluator": losses.evaluator_loss}
 
 
 def build_model(kind: str, config: Any) -> Any:
-    """The model of `kind` ∈ {vqvae, planner, refiner, evaluator}.
+    """The model of `kind` ∈ {tokenizer, planner, refiner, evaluator}.
 
     `config` is a whole experiment config (what `configs.load_config` returns, or a workdir's
     config.json): its `model` block, completed by the top-level blocks that decide the model (the
@@ -124,7 +124,7 @@ def model_block(kind: str, config: Any) -> dict[str, Any]:
         return full
     block = dict(full["model"])
     loss = dict(block.pop("loss", None) or {})
-    if kind == "vqvae" and "scene" in full:
+    if kind == "tokenizer" and "scene" in full:
         scene = full["scene"]
         block["scene"] = {**dict(block.get("scene", {})), "repr": scene["repr"], "fusion": scene["fusion"],
                           "grid": int(scene["grid"])}

@@ -1,7 +1,7 @@
 """The pipeline's stages, in order, each resumable and skipped when its marker says it is done.
 
     prepare      fill the feature cache for every model (scemos prepare), copy W/stats.npz
-    tokenizer    train the VQ-VAE in W/tokenizer (scemos train; resumes from its checkpoints)
+    tokenizer    train the motion tokenizer (a VQ-VAE) in W/tokenizer (scemos train; resumes from its checkpoints)
     tokenize     codes + reconstructions of every sequence (scemos tokenize)
     planner      train W/planner on the tokens
     refiner      train W/refiner on the reconstructions
@@ -13,7 +13,8 @@ A stage's hash covers its config block and the hashes of the stages it reads, so
 tokenizer reruns tokenize, planner and refiner but not the evaluator. `config.checkpoint = "best"`
 makes tokenize, the planner and refiner (through their tokens) and evaluate read each model's best
 checkpoint by validation loss; it enters those hashes only then, so "latest" keeps the hashes of
-runs made before the key.
+runs made before the key. Payloads spell each task as it was first named (`_cfg`), so renaming a
+task (the tokenizer's was "vqvae") leaves the hashes, and the finished stages of older runs, as they were.
 """
 
 from __future__ import annotations
@@ -108,8 +109,16 @@ def _evaluate(ctx: Context) -> dict:
     return {"report": str(ctx.workdir / layout.REPORT_JSON), "cases": report["manifest"]["num_cases"]}
 
 
+# today's task name -> the one stage hashes spell (configs.RENAMED_TASKS, inverted)
+_HASHED_TASK = {new: old for old, new in configs.RENAMED_TASKS.items()}
+
+
 def _cfg(c: ml_collections.ConfigDict) -> dict:
-    return json.loads(configs.config_to_json(c))
+    """The JSON payload of a config block, its task spelled as hashes spell it (_HASHED_TASK)."""
+    out = json.loads(configs.config_to_json(c))
+    if out.get("task") in _HASHED_TASK:
+        out["task"] = _HASHED_TASK[out["task"]]
+    return out
 
 
 def _choice(which: str) -> dict:

@@ -26,7 +26,7 @@ from scemos_jax.features.loaders import EvaluatorLoader, Padded, PlannerLoader, 
 from scemos_jax.features.planner_samples import annotation_tokens, is_navigation, split_span
 from scemos_jax.features.windows import model_frame_of, window_index
 
-TASKS = ("vqvae", "refiner", "planner", "evaluator")
+TASKS = ("tokenizer", "refiner", "planner", "evaluator")
 DEFAULT_WINDOW_STRIDE = 4  # model frames between window starts: one token
 
 
@@ -128,10 +128,10 @@ def make_source(config, task_name: str, split: str):
     window, fpt = int(config.data.window), int(config.data.frames_per_token)
     if window % fpt:
         raise ScemosError(f"data.window={window} is not a multiple of data.frames_per_token={fpt}")
-    if task_name in ("vqvae", "refiner"):
+    if task_name in ("tokenizer", "refiner"):
         records = window_records(motion, split, window, window_stride(config))
         sensor = tokens_dir = None
-        if task_name == "vqvae" and config.scene.repr in ("heightmap", "voxel"):
+        if task_name == "tokenizer" and config.scene.repr in ("heightmap", "voxel"):
             hm = cache.part_dir(config, "heightmap")
             sensor = SceneSensor(str(config.data.root), str(config.scene.repr), int(config.scene.grid),
                                  float(config.scene.radius), float(config.scene.ceiling_cut),

@@ -26,7 +26,7 @@ DataFn = Callable[[ml_collections.ConfigDict, int, int, int], Any]
 EvalFn = Callable[[dict, Mapping[str, jax.Array], jax.Array], tuple[jax.Array, dict]]
 
 TASK_MODULES = {
-    "vqvae": "scemos_jax.train.task_vqvae",
+    "tokenizer": "scemos_jax.train.task_tokenizer",
     "planner": "scemos_jax.train.task_planner",
     "refiner": "scemos_jax.train.task_refiner",
     "evaluator": "scemos_jax.train.task_evaluator",

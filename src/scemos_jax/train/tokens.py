@@ -81,8 +81,8 @@ def tokenize_workdir(workdir: str, overrides=(), batch: int = 16, progress: bool
     workdir = os.path.abspath(workdir)
     config = configs.config_from_workdir(workdir)
     configs.apply_overrides(config, overrides)
-    if str(config.get("task")) != "vqvae":
-        raise ScemosError(f"{workdir} trained a {config.get('task')!r}, not the tokenizer (vqvae)")
+    if str(config.get("task")) != "tokenizer":
+        raise ScemosError(f"{workdir} trained a {config.get('task')!r}, not the tokenizer")
     cache.check_cache(config)
     step, digest = checkpoint_identity(workdir, which)
     out = tokens_dir(workdir, step, digest)
@@ -102,9 +102,9 @@ def _write_tokens(config, workdir: str, step: int, digest: str, out: str, batch:
     from scemos_jax.models.registry import build_model
     from scemos_jax.train.checkpoint import restore_model
 
-    model = build_model("vqvae", config)
+    model = build_model("tokenizer", config)
     # Exactly the checkpoint the output folder is named after, its state checked against `digest`.
-    _, variables = restore_model(workdir, expected_task="vqvae", step=step, which=which)
+    _, variables = restore_model(workdir, expected_task="tokenizer", step=step, which=which)
     motion = cache.MotionCache(cache.part_dir(config, "motion"))
     window, fpt = int(config.data.window), int(config.data.frames_per_token)
     per = window // fpt

@@ -1,7 +1,7 @@
 """Geometry-grounded motion tokenizer (conditional VQ-VAE). Variants: paper (default), released,
 synthetic, tiny, and the ablations a1, a2_16, a2_64, a3_voxel, a4_film, a4_xattn, noncausal.
 
-Usage: scemos train --config experiments/vqvae.py:tiny --workdir W --config.data.root=DATA
+Usage: scemos train --config experiments/tokenizer.py:tiny --workdir W --config.data.root=DATA
 """
 
 import common
@@ -12,7 +12,7 @@ VARIANTS = ("paper", "released", "synthetic", "tiny",
 
 def get_config(arg=None):
     variant = common.check_variant(arg, VARIANTS)
-    c = common.base_config("vqvae")
+    c = common.base_config("tokenizer")
     c.variant = variant
 
     # The paper (SceMoS, CVPR 2026), Loss & Training: Adam 1e-5, batch 128, ~700k iterations.

@@ -1,4 +1,4 @@
-"""A plain eager PyTorch copy of the tokenizer (scemos_jax.models.vqvae.MotionVQVAE), for benchmarks.
+"""A plain eager PyTorch copy of the tokenizer (scemos_jax.models.tokenizer.MotionVQVAE), for benchmarks.
 
 Same layers, widths, kernels, dilations, paddings, resampling, norms, activations, codebook (nearest
 code by a distance matmul, EMA update with Laplace smoothing and dead-code reset) and loss
@@ -184,7 +184,7 @@ def smooth_l1(x):
     return torch.where(ax < 1.0, 0.5 * x * x, ax - 0.5)
 
 
-def vqvae_loss(recon, motion, commit, lambda_rec=1.0, lambda_vel=0.5, beta=0.1):
+def tokenizer_loss(recon, motion, commit, lambda_rec=1.0, lambda_vel=0.5, beta=0.1):
     """Ours with every frame valid: mean over groups of the group's smooth-L1 mean, velocity, commit."""
     err = smooth_l1(recon - motion)
     rec = sum(err[..., sl].mean() for sl in GROUPS.values()) / len(GROUPS)
@@ -193,7 +193,7 @@ def vqvae_loss(recon, motion, commit, lambda_rec=1.0, lambda_vel=0.5, beta=0.1):
 
 
 def from_config(config) -> TorchVQVAE:
-    """The reference for an experiments/vqvae.py config (heightmap + concat with a raw map only)."""
+    """The reference for an experiments/tokenizer.py config (heightmap + concat with a raw map only)."""
     m = config.model
     if config.scene.repr != "heightmap" or config.scene.fusion != "concat" or int(m.scene.proj_dim):
         raise ValueError("the torch reference builds only scene.repr=heightmap, fusion=concat, proj_dim=0")
@@ -210,7 +210,7 @@ def make_step(model: TorchVQVAE, lr: float, loss_weights: dict):
     def step(batch):
         opt.zero_grad(set_to_none=True)
         recon, commit = model(batch["motion"], batch["heightmap"])
-        loss = vqvae_loss(recon, batch["motion"], commit, **loss_weights)
+        loss = tokenizer_loss(recon, batch["motion"], commit, **loss_weights)
         loss.backward()
         opt.step()
         return loss.item()

@@ -26,8 +26,8 @@ def batch_spec(config) -> dict:
 
 
 def make_task(config) -> Task:
-    model = build_model("vqvae", config)
-    loss = functools.partial(build_loss("vqvae", loss_block(config)), fps=float(config.data.fps))
+    model = build_model("tokenizer", config)
+    loss = functools.partial(build_loss("tokenizer", loss_block(config)), fps=float(config.data.fps))
 
     def init_variables(rng, batch):
         return model.init(init_rngs(rng), batch["motion"], losses.scene_input(model, batch), train=False)
@@ -40,6 +40,6 @@ def make_task(config) -> Task:
         value, (metrics, _) = loss(model, variables, batch, rng, False)
         return value, metrics
 
-    return Task(name="vqvae", init_variables=init_variables, loss_fn=loss_fn,
-                make_data=pipeline_data("vqvae"), batch_spec=batch_spec(config),
-                eval_fn=eval_fn, make_eval_data=pipeline_eval_data("vqvae"))
+    return Task(name="tokenizer", init_variables=init_variables, loss_fn=loss_fn,
+                make_data=pipeline_data("tokenizer"), batch_spec=batch_spec(config),
+                eval_fn=eval_fn, make_eval_data=pipeline_eval_data("tokenizer"))

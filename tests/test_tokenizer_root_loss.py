@@ -15,7 +15,7 @@ from scemos_jax import configs
 from scemos_jax.features import cache
 from scemos_jax.errors import ScemosError
 from scemos_jax.evaluate import metrics
-from scemos_jax.models.losses import root_trajectory_terms, vqvae_loss
+from scemos_jax.models.losses import root_trajectory_terms, tokenizer_loss
 from scemos_jax.motion import MotionOrigin, joints_from_features, layout
 
 B, T, FPS = 2, 80, 10.0
@@ -39,7 +39,7 @@ ECHO = EchoModel()
 
 @functools.lru_cache(maxsize=None)
 def jitted_loss(weights: tuple):
-    return jax.jit(functools.partial(vqvae_loss, ECHO, train=False, fps=FPS, **dict(weights)))
+    return jax.jit(functools.partial(tokenizer_loss, ECHO, train=False, fps=FPS, **dict(weights)))
 
 
 @pytest.fixture(scope="module")
@@ -142,7 +142,7 @@ def test_root_terms_need_the_stats_only_when_weighted(window):
 
 
 def test_root_feature_bias_keys_the_motion_cache():
-    config = configs.load_config("vqvae:tiny")
+    config = configs.load_config("tokenizer:tiny")
     assert float(config.data.root_feature_bias) == 5.0
     new = cache.part_key(config, "motion", identity="world")
     config.data.root_feature_bias = 1.0

@@ -9,8 +9,8 @@ import optax
 import pytest
 
 from scemos_jax.errors import ScemosError
-from scemos_jax.models.losses import vqvae_loss
-from scemos_jax.models.vqvae import MotionVQVAE
+from scemos_jax.models.losses import tokenizer_loss
+from scemos_jax.models.tokenizer import MotionVQVAE
 from models_fixtures import numpy_variables
 
 B, T, N, G = 2, 80, 20, 16
@@ -131,7 +131,7 @@ def test_bad_inputs_raise_clear_errors(motion):
         MotionVQVAE(scene_grid=24).init(jax.random.key(0), motion, jnp.zeros((B, N, 24, 24)))
 
 
-def test_vqvae_loss_falls_with_adam(motion):
+def test_tokenizer_loss_falls_with_adam(motion):
     model, variables, _ = built("heightmap", "concat")
     batch = {"motion": motion, "heightmap": scene_for("heightmap", 8),
              "mask": jnp.ones((B, T)).at[1, 60:].set(0.0)}
@@ -140,7 +140,7 @@ def test_vqvae_loss_falls_with_adam(motion):
     @jax.jit
     def step(params, codebook, opt_state, rng):
         def f(p):
-            return vqvae_loss(model, {"params": p, "codebook": codebook}, batch, rng, True)
+            return tokenizer_loss(model, {"params": p, "codebook": codebook}, batch, rng, True)
         (loss, (metrics, codebook)), grads = jax.value_and_grad(f, has_aux=True)(params)
         updates, opt_state = opt.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), codebook, opt_state, metrics
@@ -155,14 +155,14 @@ def test_vqvae_loss_falls_with_adam(motion):
     assert losses[-1] < 0.7 * losses[0], losses
     assert not np.allclose(np.asarray(codebook["quantizer"]["codebook"]),
                            np.asarray(variables["codebook"]["quantizer"]["codebook"]))
-    loss_eval, (m_eval, cb_eval) = jax.jit(vqvae_loss, static_argnums=(0, 4))(model, {"params": params, "codebook": codebook}, batch,
+    loss_eval, (m_eval, cb_eval) = jax.jit(tokenizer_loss, static_argnums=(0, 4))(model, {"params": params, "codebook": codebook}, batch,
                                               jax.random.key(0), False)
     jax.tree.map(np.testing.assert_array_equal, cb_eval, codebook)  # evaluation leaves the codebook alone
     assert np.isfinite(float(loss_eval))
     assert {"rec", "vel", "commit", "perplexity", "usage", "rec_root_yaw_vel"} <= set(m_eval)
 
 
-def test_paper_sized_vqvae_builds_and_runs_at_batch_2(motion):
+def test_paper_sized_tokenizer_builds_and_runs_at_batch_2(motion):
     model = MotionVQVAE()  # width 512, K 1024, D 512, grid 32, concat, causal decoder
     maps = jnp.zeros((B, N, 32, 32))
     variables = numpy_variables(model, motion, maps)
