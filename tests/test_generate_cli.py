@@ -6,6 +6,7 @@ import pathlib
 import subprocess
 import sys
 
+import imageio.v3 as iio
 import numpy as np
 import pytest
 
@@ -21,7 +22,7 @@ def test_cli_writes_npz_bvh_mp4(tiny_dataset, tmp_path):
     w = gw.write_tiny_workdir(tmp_path / "W", data_root=tiny_dataset)
     out = tmp_path / "out"
     code = cli.main(["generate", "--workdir", str(w), "--text", "walk to the blue sofa", "--text", "stand still",
-                     "--frames", "16", "--out-fps", "20", "--seed", "3", "--out", str(out)])
+                     "--frames", "16", "--out-fps", "20", "--seed", "3", "--strip", "--out", str(out)])
     assert code == 0
     npz = out / "room_c_seed3.npz"  # the first (only) test scene of the tiny dataset
     with np.load(npz, allow_pickle=False) as d:
@@ -32,6 +33,8 @@ def test_cli_writes_npz_bvh_mp4(tiny_dataset, tmp_path):
     fk = bvh_joints_in_smpl_order(parse_bvh(str(out / "room_c_seed3.bvh")))
     assert fk.shape == joints.shape
     assert (out / "room_c_seed3.mp4").stat().st_size > 1000
+    strip = iio.imread(out / "room_c_seed3.png")
+    assert strip.shape[:2] == (2 * 640, 2 * 1280)  # four frames of the video's size, two per row
 
 
 def test_cli_error_is_one_line(tmp_path):

@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from conftest import box_scene, walking_joints
 from scemos_jax.cli import main
 from scemos_jax.dataset import Annotation
-from scemos_jax.viz.preview import annotation_text, output_frame_indices
+from scemos_jax.viz.preview import MotionFigure, annotation_text, output_frame_indices, render_motion_strip
 from scemos_jax.viz.scene_drawing import draw_scene_top
 from scemos_jax.viz.skeleton_drawing import heading, to_plot3d
 
@@ -82,6 +82,22 @@ def test_preview_writes_a_video_with_the_right_frames(tiny_dataset, tmp_path, su
     assert main(["preview", tiny_dataset, "--sequence", "c_walk", "--out", out, "--fps", "10",
                  "--size", "192x96"]) == 2
     assert "--overwrite" in capsys.readouterr().err and pathlib.Path(out).read_bytes() == before
+
+
+def test_a_strip_tiles_the_figure_at_the_chosen_frames(tmp_path):
+    joints, fps = walking_joints((1.0, 1.0), (3.0, 2.5), 40, fps=20.0), 20.0
+    mesh, objects, _ = box_scene()
+    out = tmp_path / "strip.png"
+    got = render_motion_strip(joints, fps, str(out), seconds=[0.0, 1.0, 5.0], columns=2, size=(192, 96),
+                              mesh=mesh, objects=objects)
+    assert got["frames"] == [0, 20, 39]  # 5 s is past the end: the last frame
+    img = iio.imread(out)[..., :3]
+    assert img.shape == (2 * 96, 2 * 192, 3)  # 3 tiles on a 2 x 2 grid, the fourth left blank
+    fig = MotionFigure(joints, fps, size=(192, 96), mesh=mesh, objects=objects)
+    assert np.array_equal(img[:96, 192:], fig.frame(20))  # the tile is the video's frame, pixel for pixel
+    assert not np.array_equal(img[:96, :192], img[:96, 192:])  # the body moved between them
+    assert (img[96:, 192:] == 255).all()
+    assert sorted(os.listdir(tmp_path)) == ["strip.png"]  # written atomically, no temp file left
 
 
 def test_preview_max_seconds(tiny_dataset, tmp_path):

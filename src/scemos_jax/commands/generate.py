@@ -56,6 +56,7 @@ def add_arguments(parser) -> None:
                         help="where to go, world metres, for a planner with a goal input (default: its goal head's "
                              "estimate from the BEV and the text)")
     parser.add_argument("--no-video", action="store_true", help="skip the MP4")
+    parser.add_argument("--strip", action="store_true", help="also a PNG of four frames, first to last")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
@@ -117,7 +118,8 @@ def _check_out(args, models, scene_id: str) -> None:
                                     "--weights": args.weights and models.weights, "the dataset": data},
                               allow_contains=True)
     prefix = os.path.join(out, f"{scene_id}_seed{args.seed}")
-    targets = [prefix + ".npz", prefix + ".bvh"] + ([] if args.no_video else [prefix + ".mp4"])
+    targets = ([prefix + ".npz", prefix + ".bvh"] + ([] if args.no_video else [prefix + ".mp4"])
+               + ([prefix + ".png"] if args.strip else []))
     folder_safety.refuse_overwrite(targets, ours=is_generated_npz(prefix + ".npz"), what="a generated motion",
                                    where=out)
 
@@ -155,9 +157,10 @@ def run(args) -> int:
                         goal_targets=None if goal is None else [goal], progress=True)
     motion.scene_id = scene_id
     name = f"{scene_id}_seed{args.seed}"
-    written = write_outputs(motion, args.out, name, out_fps=args.out_fps, scene=scene, video=not args.no_video)
+    written = write_outputs(motion, args.out, name, out_fps=args.out_fps, scene=scene, video=not args.no_video,
+                            strip=args.strip)
     print(json.dumps({"scene": scene_id, "texts": motion.texts, "frames": written["frames"], "fps": args.out_fps,
-                      "npz": written["npz"], "bvh": written["bvh"], "mp4": written["mp4"],
+                      "npz": written["npz"], "bvh": written["bvh"], "mp4": written["mp4"], "png": written["png"],
                       "bvh_fit_error_mm": written["bvh_fit_error_mm"],
                       "timing_s": {k: round(v, 4) for k, v in motion.timing.items()}}, sort_keys=True))
     return 0

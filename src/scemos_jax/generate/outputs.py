@@ -1,4 +1,5 @@
-"""Write one generated motion: `.npz` (world joints at the output rate), `.bvh` and `.mp4`.
+"""Write one generated motion: `.npz` (world joints at the output rate), `.bvh`, `.mp4` and, when
+asked, `.png` (a strip of four frames, first to last, for pages that cannot play a video).
 
 npz keys: joints (T, 22, 3) float32 metres at `fps`; fps; scene; text (the instructions joined by
 " | "); texts (K,) str; seed; spans (K, 2) output frames of each instruction; start (2,); yaw;
@@ -31,14 +32,16 @@ def scene_drawing(scene: Any) -> tuple[SceneMesh, list]:
 
 
 def write_outputs(motion: Any, out_dir: str, name: str, *, out_fps: float = 30.0, scene: Any = None,
-                  video: bool = True, video_size: tuple[int, int] = (1280, 640), progress: bool = True) -> dict:
-    """Write DIR/name.{npz,bvh[,mp4]}; returns {"npz", "bvh", "mp4", "frames", "bvh_fit_error_mm"}."""
+                  video: bool = True, strip: bool = False, video_size: tuple[int, int] = (1280, 640),
+                  progress: bool = True) -> dict:
+    """Write DIR/name.{npz,bvh[,mp4][,png]}; returns {"npz", "bvh", "mp4", "png", "frames",
+    "bvh_fit_error_mm"} (None for what was not written)."""
     os.makedirs(out_dir, exist_ok=True)
     joints = np.asarray(resample(np.asarray(motion.joints, np.float64), motion.fps, out_fps), np.float32)
     ratio = out_fps / motion.fps
     spans = np.asarray([(round(a * ratio), min(round(b * ratio), len(joints))) for a, b in motion.spans], np.int64)
     goal_frames = np.asarray([round(f * ratio) for f in motion.goal_frames], np.int64)
-    paths = {k: os.path.join(out_dir, f"{name}.{k}") for k in ("npz", "bvh", "mp4")}
+    paths = {k: os.path.join(out_dir, f"{name}.{k}") for k in ("npz", "bvh", "mp4", "png")}
     fit = write_bvh(paths["bvh"], joints, out_fps)
     atomic_save_npz(paths["npz"], {
         "joints": joints, "fps": np.float64(out_fps), "scene": np.str_(motion.scene_id),
@@ -46,14 +49,19 @@ def write_outputs(motion: Any, out_dir: str, name: str, *, out_fps: float = 30.0
         "seed": np.int64(motion.seed), "spans": spans, "start": np.asarray(motion.start, np.float64),
         "yaw": np.float64(motion.yaw), "bvh_fit_error_mm": np.asarray([fit.error_mm["mean"], fit.error_mm["max"]]),
         "goals": np.asarray(motion.goals, np.float64).reshape(-1, 2), "goal_frames": goal_frames})
+    mesh, objects = scene_drawing(scene) if scene is not None else (None, [])
+    figure = dict(mesh=mesh, objects=objects, caption=f"{motion.scene_id} · seed {motion.seed}", size=video_size,
+                  annotations=[Annotation(int(a), int(b), t, "generated") for (a, b), t in zip(spans, motion.texts)])
     if video:
         from scemos_jax.viz.preview import render_motion_video
 
-        mesh, objects = scene_drawing(scene) if scene is not None else (None, [])
-        notes = [Annotation(int(a), int(b), t, "generated") for (a, b), t in zip(spans, motion.texts)]
-        render_motion_video(joints, out_fps, paths["mp4"], mesh=mesh, objects=objects, annotations=notes,
-                            caption=f"{motion.scene_id} · seed {motion.seed}", out_fps=out_fps, size=video_size,
-                            progress=progress)
+        render_motion_video(joints, out_fps, paths["mp4"], out_fps=out_fps, progress=progress, **figure)
     else:
         paths["mp4"] = None
+    if strip:
+        from scemos_jax.viz.preview import render_motion_strip
+
+        render_motion_strip(joints, out_fps, paths["png"], **figure)
+    else:
+        paths["png"] = None
     return {**paths, "frames": int(len(joints)), "bvh_fit_error_mm": fit.error_mm}
