@@ -111,5 +111,5 @@ def test_generate_checkpoint_best_reaches_every_model(tmp_path, capsys):
                 load_models(w, which="best", text_encoder=gw.HashedTextEncoder())
     best = load_models(w, which="best", text_encoder=gw.HashedTextEncoder())
     latest = load_models(w, text_encoder=gw.HashedTextEncoder())
-    assert _equal(best.planner_params, latest.planner_params) and _equal(best.vqvae_vars, latest.vqvae_vars)
+    assert _equal(best.planner_params, latest.planner_params) and _equal(best.tokenizer_vars, latest.tokenizer_vars)
     assert _equal(best.refiner_params, latest.refiner_params)

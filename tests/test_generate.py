@@ -82,7 +82,7 @@ def test_loop_returns_finite_joints_of_the_right_length(motions, models):
 
 def test_token_by_token_decoding_equals_window_decoding(models, room):
     [m] = run(models, [room], refine=False)
-    out = models.vqvae.apply(models.vqvae_vars, jnp.asarray(m.tokens[None]), jnp.asarray(m.heightmaps[None]),
+    out = models.tokenizer.apply(models.tokenizer_vars, jnp.asarray(m.tokens[None]), jnp.asarray(m.heightmaps[None]),
                              method=MotionVQVAE.decode)
     si = np.asarray(out[0], np.float64) * models.stats.std + models.stats.mean
     np.testing.assert_allclose(m.features, si, rtol=1e-4, atol=1e-4)
@@ -92,7 +92,7 @@ def test_sliding_window_beyond_one_window(models, room):
     n = models.window_tokens + 3
     [m] = run(models, [room], frames=4 * n, refine=False, bev_every=models.window_tokens)
     assert len(m.tokens) == n
-    out = models.vqvae.apply(models.vqvae_vars, jnp.asarray(m.tokens[None, -models.window_tokens:]),
+    out = models.tokenizer.apply(models.tokenizer_vars, jnp.asarray(m.tokens[None, -models.window_tokens:]),
                              jnp.asarray(m.heightmaps[None, -models.window_tokens:]), method=MotionVQVAE.decode)
     si = np.asarray(out[0, -4:], np.float64) * models.stats.std + models.stats.mean
     np.testing.assert_allclose(m.features[-4:], si, rtol=1e-4, atol=1e-4)

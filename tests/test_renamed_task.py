@@ -92,7 +92,7 @@ def test_an_export_made_before_the_rename_reads_back(old_workdir, tmp_path):
     assert jax.tree.all(jax.tree.map(np.array_equal, variables, jax.device_get(before)))
     assert export.pipeline_config().tokenizer.task == "tokenizer"
     models = load_exported(out, text_encoder=gw.HashedTextEncoder())
-    assert int(models.vqvae.codebook_size) == int(config.model.codebook_size)
+    assert int(models.tokenizer.codebook_size) == int(config.model.codebook_size)
 
 
 @pytest.mark.parametrize("spec, new", [("vqvae:tiny", "use tokenizer "),

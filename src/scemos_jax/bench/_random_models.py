@@ -66,7 +66,7 @@ def random_models(variant: str = "paper", text_encoder=None, seed: int = 0) -> M
     vq_vars, pl_params, rf_params = jax.device_put((_variables(vq_cfg, seed), _variables(pl_cfg, seed + 1)["params"],
                                                     _variables(rf_cfg, seed + 2)["params"]))
     return Models(
-        vqvae=build_model("tokenizer", vq_cfg), vqvae_vars=vq_vars,
+        tokenizer=build_model("tokenizer", vq_cfg), tokenizer_vars=vq_vars,
         planner=planner, planner_params=pl_params,
         refiner=build_model("refiner", rf_cfg), refiner_params=rf_params,
         stats=stats, text_encoder=text_encoder, image_encoder=None,

@@ -93,7 +93,7 @@ def run(args) -> list[dict]:
     yaws = rng.uniform(-np.pi, np.pi, size=32)
     batch_wall, _ = _best(lambda: generate(models, rooms, [TEXT] * 32, starts, yaws, **common), min(repeats, 2))
     rows = 2 if float(models.sampling.get("guidance_scale", 1.0)) != 1.0 else 1
-    floor_s = planner_weights_floor_s(models.planner_params, rows, -(-FRAMES // int(models.vqvae.frames_per_token)),
+    floor_s = planner_weights_floor_s(models.planner_params, rows, -(-FRAMES // int(models.tokenizer.frames_per_token)),
                                       repeats)
     return [{
         "name": "generate", "variant": variant, "frames": FRAMES, "fps": models.fps,

@@ -259,7 +259,7 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
         if missing:
             notes.append(f"teacher-forced row not run: the tokenizer's tokens lack {len(missing)} test sequences")
         else:  # deterministic (no sampling): one pass
-            t_cases, t_tokens = teacher_cases(ds, cases, store, fps, int(models.vqvae.frames_per_token))
+            t_cases, t_tokens = teacher_cases(ds, cases, store, fps, int(models.tokenizer.frames_per_token))
             add_row(TEACHER, [generate_cases(models, ds, t_cases, config.generate, progress, teacher=t_tokens)])
     if bool(ev.get("shuffled_bev", True)):
         perm = np.random.default_rng(int(ev.seed)).permutation(len(cases))

@@ -193,7 +193,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
                         top_k=int(s.get("top_k", 0) if top_k is None else top_k),
                         cfg_scale=float(s.get("guidance_scale", 1.0) if cfg_scale is None else cfg_scale),
                         greedy=bool(greedy))
-    fpt = int(models.vqvae.frames_per_token)
+    fpt = int(models.tokenizer.frames_per_token)
     n_tokens = -(-int(frames) // fpt)
     distinct, scene_of = _distinct(scenes)
     if bev_scenes is None:
@@ -223,7 +223,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     feats, mask = np.asarray(feats, np.float32), np.asarray(mask, bool)
     encoded = [(feats[k * b:(k + 1) * b], mask[k * b:(k + 1) * b]) for k in range(n_instr)]
     t_text = time.perf_counter() - t0
-    uses_maps = models.vqvae.scene_repr != "none"
+    uses_maps = models.tokenizer.scene_repr != "none"
     heights = (BatchHeightMaps(distinct, scene_of, models.grid, models.radius, models.ceiling_cut)
                if uses_maps else None)
     renderers = BevRenderers(bev_distinct, models.bev_size, models.ceiling_cut, models.bev_view, models.bev_extent)

@@ -29,8 +29,8 @@ from scemos_jax.workdir import PLANNER, REFINER, STATS, TOKENIZER
 class Models:
     """Everything generation needs. Variables are plain pytrees; the encoders are host objects.
 
-    vqvae, vqvae_vars: the tokenizer and its {"params", "codebook"}; planner_params, refiner_params: param trees (refiner may be
-    None: no refinement). text_encoder: `.encode(texts, max_length) -> (B, L, D), (B, L)`;
+    tokenizer, tokenizer_vars: the motion tokenizer and its {"params", "codebook"}; planner_params,
+    refiner_params: param trees (refiner may be None: no refinement). text_encoder: `.encode(texts, max_length) -> (B, L, D), (B, L)`;
     image_encoder: `.encode(uint8 (B, S, S, 3)) -> (B, 49, D)` when the planner takes features, None
     when it has its own BEV CNN. fps: model frame rate; grid, radius, ceiling_cut: height maps;
     window_tokens: decoder window; context_tokens: planner context length; bev_every: tokens
@@ -39,8 +39,8 @@ class Models:
     weights: where they were read.
     """
 
-    vqvae: Any
-    vqvae_vars: Any
+    tokenizer: Any
+    tokenizer_vars: Any
     planner: Any
     planner_params: Any
     refiner: Any
@@ -154,7 +154,7 @@ def _assemble(root: pathlib.Path, tokenizer, planner, refiner, stats: NormStats,
     seq = int(data.get("sequence_tokens", 2 * window))
     sampling = pl_cfg.get("sampling")
     return Models(
-        vqvae=vq, vqvae_vars=vq_vars, planner=planner, planner_params=pl_vars["params"],
+        tokenizer=vq, tokenizer_vars=vq_vars, planner=planner, planner_params=pl_vars["params"],
         refiner=refiner_model, refiner_params=refiner_params, stats=stats,
         text_encoder=text_encoder if text_encoder is not None else _text_encoder(pl_cfg),
         image_encoder=None if planner.bev_encoder == "cnn" else _image_encoder(pl_cfg),

@@ -165,7 +165,7 @@ class RecursiveLoop:
         self.ids = special_ids(models.codebook_size)
         self.no_cache = bool(no_cache)
         self.no_stream = bool(no_stream)  # decode the whole window every token (the benchmark's comparison)
-        planner, vq = models.planner, models.vqvae
+        planner, vq = models.planner, models.tokenizer
         self.fpt = int(vq.frames_per_token)
         if self.bev_every < 1:
             raise ScemosError(f"bev_every must be at least 1 token, got {self.bev_every}")
@@ -177,7 +177,7 @@ class RecursiveLoop:
         greedy, top_k = sampling.is_greedy, int(sampling.top_k)
         uses_maps = vq.scene_repr != "none"
         # On the device once: numpy weights would be copied host-to-device on every call.
-        self.planner_params, self.vqvae_vars = jax.device_put((models.planner_params, models.vqvae_vars))
+        self.planner_params, self.tokenizer_vars = jax.device_put((models.planner_params, models.tokenizer_vars))
         gen_planner, self.gen_params = planner_steps.generation_planner(planner, self.planner_params, self.seq_len)
         self._bev = jax.jit(lambda p, v: planner_steps.bev_features(planner, p, v))
         self.goal_input = bool(planner.goal_input)
@@ -208,7 +208,7 @@ class RecursiveLoop:
         self._feed = jax.jit(feed, donate_argnums=(1,))
         self._sample = jax.jit(sample)
         self._decode = jax.jit(decode, donate_argnums=(1,))
-        self._dec0 = decoder_steps.initial_state(vq, self.vqvae_vars, self.batch, self.window, int(models.grid),
+        self._dec0 = decoder_steps.initial_state(vq, self.tokenizer_vars, self.batch, self.window, int(models.grid),
                                                  uses_maps)
         self._mean = np.asarray(models.stats.mean, np.float64)
         self._std = np.asarray(models.stats.std, np.float64)
@@ -221,7 +221,7 @@ class RecursiveLoop:
 
     def _decode_ready(self, dec, token, new_map, emit):
         """The decoder's step, finished on the calling (pool) thread so that it overlaps the planner's."""
-        return jax.block_until_ready(self._decode(self.vqvae_vars, dec, token, new_map, emit))
+        return jax.block_until_ready(self._decode(self.tokenizer_vars, dec, token, new_map, emit))
 
     def _prefix(self, text: np.ndarray, text_mask: np.ndarray, feats: jax.Array, goal: np.ndarray | None) -> dict:
         """The planner state after [text | BEV (| goal)]: conditional rows, then the shared unconditional ones."""
