@@ -81,7 +81,8 @@ def main(argv=None) -> int:
             name = f"{'reached' if reached else 'missed'}_{case['id'].replace(':', '_')}"
             text = case["instructions"][0]
             render_motion_strip(joints, fps, os.path.join(args.out, f"{name}.png"), mesh=scene.raw,
-                                objects=scene.objects, annotations=[Annotation(0, len(joints), text, "generated")], size=(960, 480),
+                                objects=scene.objects, annotations=[Annotation(0, len(joints), text, "generated")],
+                                size=(960, 480),
                                 caption=f"{case['scene']} · case {case['id']} · seed {case['seed']}")
             picked.append({"png": f"{name}.png", "case": case["id"], "scene": case["scene"], "text": text,
                            "start_distance_m": case.get("start_distance"), "seed": case["seed"],
