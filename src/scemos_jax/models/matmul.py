@@ -1,12 +1,13 @@
 """A dense layer's matmul whose kernel gradient runs in XLA CPU's fast dot kernels (docs/performance.md).
 
 XLA's CPU backend hands a dot to its library kernels (YNNPACK) only when the left operand is
-row-major with the contracted dimension last; otherwise the dot falls back to a generic kernel at
-about half the speed. The kernel gradient of y = x·W is xᵀ·g, contracted over the batch rows, and
-after layout assignment XLA leaves it in the slow form. `dense_dot_general` computes the same
-xᵀ·g from an explicitly transposed x (an optimisation barrier keeps XLA from folding the
-transpose back into the dot). Same values, same parameters; only the order of the float sums in
-the gradient may differ. Elsewhere (GPU, TPU) the extra transpose is one copy of x per layer.
+row-major with the contracted dimension last; otherwise the dot falls back to Eigen, slower at the
+planner's shapes (half the speed with one thread, up to a third slower with two). The kernel
+gradient of y = x·W is xᵀ·g, contracted over the batch rows, and after layout assignment XLA leaves
+it in the slow form. `dense_dot_general` computes the same xᵀ·g from an explicitly transposed
+operand, the narrower of x and g (an optimisation barrier keeps XLA from folding the transpose back
+into the dot). Same values, same parameters; only the order of the float sums in the gradient may
+differ. Elsewhere (GPU, TPU) the extra transpose is one copy per layer.
 """
 
 from __future__ import annotations
