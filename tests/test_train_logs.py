@@ -115,6 +115,9 @@ def test_environment_events_plots_and_config_are_written(toy_run):
     from scemos_jax.scene.mitsuba_variant import select_variant
 
     assert env["mitsuba_variant"] == select_variant(None)  # honours SCEMOS_MITSUBA_VARIANT
+    from scemos_jax.provenance import git_commit
+
+    assert env["commit"] == git_commit()  # the code that trained it (None from an installed wheel)
     assert list((workdir / "events").glob("events.out.tfevents.*"))
     png = workdir / "plots" / "loss.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -18,6 +18,7 @@ from typing import Any, Mapping
 import jax
 
 from scemos_jax.io_utils import atomic_path, atomic_write_text
+from scemos_jax.provenance import git_commit
 
 METRICS_FILENAME = "metrics.jsonl"
 ENVIRONMENT_FILENAME = "environment.json"
@@ -62,6 +63,7 @@ def environment_info(mesh) -> dict[str, Any]:
         "python": platform.python_version(),
         "platform": platform.platform(),
         "mitsuba_variant": _mitsuba_variant(),
+        "commit": git_commit(),  # of the process that wrote it (a resumed run: the resuming one)
     }
 
 
