@@ -348,7 +348,7 @@ def _stub_generation(monkeypatch, tmp_path):
 
     monkeypatch.setattr(generation, "generate", fake_generate)
     monkeypatch.setattr(outputs, "write_outputs", lambda *a, **k: dict(frames=1, npz="x.npz", bvh="x.bvh", mp4=None,
-                                                                       bvh_fit_error_mm=0.0))
+                                                                       png=None, bvh_fit_error_mm=0.0))
     room = str(tmp_path / "room.obj")
     _box_mesh().export(room)
     return calls, ["generate", "--workdir", models.workdir, "--scene-mesh", room, "--text", "walk", "--no-video"]

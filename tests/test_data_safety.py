@@ -327,7 +327,7 @@ def test_forced_stage_rerun_keeps_every_older_run(tmp_path):
 
 def _generate_args(out, **more):
     # what argparse gives `scemos generate --workdir W`: --weights absent
-    base = dict(out=str(out), seed=3, no_video=False, scene_mesh=None, data=None, workdir="W", weights=None)
+    base = dict(out=str(out), seed=3, no_video=False, strip=False, scene_mesh=None, data=None, workdir="W", weights=None)
     return types.SimpleNamespace(**{**base, **more})
 
 
