@@ -31,6 +31,15 @@ def test_manifest_cases_come_from_the_test_split(long_data):
     assert m["counts"] == {"test": 1, "target": 0, "kept": 1, "target_kept": 0}
 
 
+def test_a_validation_manifest_holds_only_the_validation_rooms(long_data):
+    test = build_manifest(long_data, 10.0, 8, 80, 16, 0)
+    val = build_manifest(long_data, 10.0, 8, 80, 16, 0, split="val")
+    assert val["split"] == "val" and {c["scene"] for c in val["cases"]} == {"room_b"}
+    assert "val" in val["counts"] and val["hash"] != test["hash"]
+    with pytest.raises(DataError, match="no nope split"):
+        build_manifest(long_data, 10.0, 8, 80, 16, 0, split="nope")
+
+
 def test_manifest_is_deterministic_and_hashed(long_data, tmp_path):
     a = build_manifest(long_data, 10.0, 8, 80, 16, 0)
     b = build_manifest(long_data, 10.0, 8, 80, 16, 0)

@@ -46,18 +46,21 @@ def content_hash(manifest: dict) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def build_manifest(root: str, fps: float, max_cases: int, max_frames: int, min_frames: int, seed: int) -> dict:
-    """The manifest of dataset `root` (deterministic: same dataset and params -> same bytes)."""
+def build_manifest(root: str, fps: float, max_cases: int, max_frames: int, min_frames: int, seed: int,
+                   split: str = "test") -> dict:
+    """The manifest of dataset `root` (deterministic: same dataset and params -> same bytes). The
+    evaluation reports on the test split; `split="val"` builds the same cases of the validation
+    rooms, for choosing settings without looking at the test rooms."""
     from scemos_jax.dataset import open_dataset
     from scemos_jax.features.cache import dataset_identity
     from scemos_jax.evaluate.cases import stratum
     from scemos_jax.motion.heading import body_heading
 
     ds = open_dataset(root)
-    if "test" not in ds.splits:
-        raise DataError(f"{root}: the dataset has no test split to evaluate on")
+    if split not in ds.splits:
+        raise DataError(f"{root}: the dataset has no {split} split to evaluate on")
     cases = []
-    for seq in sorted(ds.sequences(split="test"), key=lambda s: s.id):
+    for seq in sorted(ds.sequences(split=split), key=lambda s: s.id):
         joints = np.asarray(seq.joints, np.float64)
         yaw = np.asarray(body_heading(joints))
         for k, a in enumerate(seq.annotations):
@@ -72,14 +75,14 @@ def build_manifest(root: str, fps: float, max_cases: int, max_frames: int, min_f
             name, distance = stratum(ds.scene(seq.scene_id), cases[-1])
             cases[-1].update(stratum=name, start_distance=None if distance is None else round(distance, 6))
     if not cases:
-        raise DataError(f"{root}: no test annotation is at least {min_frames} model frames long")
+        raise DataError(f"{root}: no {split} annotation is at least {min_frames} model frames long")
     targets = [i for i, c in enumerate(cases) if c["stratum"] != "in place"]
-    counts = {"test": len(cases), "target": len(targets)}
+    counts = {split: len(cases), "target": len(targets)}
     cases = [cases[i] for i in _selection(cases, targets, int(max_cases), int(seed))]
     counts.update(kept=len(cases), target_kept=sum(c["stratum"] != "in place" for c in cases))
     for i, c in enumerate(cases):
         c["seed"] = int(seed) + i
-    manifest = {"format": FORMAT, "version": VERSION, "dataset": dataset_identity(root), "split": "test",
+    manifest = {"format": FORMAT, "version": VERSION, "dataset": dataset_identity(root), "split": split,
                 "fps": float(fps), "params": {"max_cases": int(max_cases), "max_frames": int(max_frames),
                                               "min_frames": int(min_frames), "seed": int(seed)},
                 "counts": counts, "cases": cases}
