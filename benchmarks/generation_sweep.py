@@ -1,0 +1,96 @@
+"""Generation settings against navigation goal reach, on the validation rooms (never the test rooms).
+
+    .venv/bin/python benchmarks/generation_sweep.py --workdir W --data DATA --seeds 2 \
+        --settings "cfg_scale=2.5" "cfg_scale=1" "bev_every=5" "temperature=0.7" "top_k=10"
+
+Each setting overrides keys of the pipeline config's `generate` block (cfg_scale, temperature,
+top_k, greedy, bev_every). Cases: the navigation cases of the validation split (the evaluation's
+own case builder, `build_manifest(split="val")`), each run with --seeds paired seeds, every setting
+on the same cases and seeds, with the goal head's goals and with the oracle goal (the annotation's
+true end). Reported per setting: goal reach and on-target success with 95 % bootstrap intervals
+(cases resampled, as in the report), and the paired difference to the first setting. One JSON line per setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from scemos_jax.configs import load_config
+from scemos_jax.dataset import open_dataset
+from scemos_jax.evaluate import intervals
+from scemos_jax.evaluate.case_scores import score_case
+from scemos_jax.evaluate.cases import annotation_end
+from scemos_jax.evaluate.manifest import build_manifest
+from scemos_jax.evaluate.runner import SceneCache, generate_cases, seeded
+from scemos_jax.generate import load_models
+
+
+def parse_setting(text: str) -> dict:
+    out = {}
+    for part in filter(None, text.split(",")):
+        key, _, value = part.partition("=")
+        out[key.strip()] = json.loads(value)
+    return out
+
+
+def scores(models, ds, cases, gen, scenes, fps, goals=None) -> tuple[np.ndarray, np.ndarray]:
+    """(goal reached, on target) per case, 0/1."""
+    motions = generate_cases(models, ds, cases, gen, progress=False, goals=goals)
+    s = [score_case(m, fps, scenes.inputs(c), scenes.sdf(c["scene"])) for m, c in zip(motions, cases)]
+    return np.array([x["goal_reach"][0] for x in s], float), np.array([x["on_target"][0] for x in s], float)
+
+
+def _rounded(summary: dict) -> list:
+    return [None if summary[k] is None else round(summary[k], 3) for k in ("value", "low", "high")]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workdir", required=True)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--config", default="experiments/scemos.py:synthetic")
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--settings", nargs="+", default=["cfg_scale=2.5"])
+    ap.add_argument("--no-oracle", action="store_true", help="skip the oracle-goal runs")
+    args = ap.parse_args(argv)
+
+    config = load_config(args.config)
+    fps, ev = float(config.data.fps), config.evaluate
+    manifest = build_manifest(args.data, fps, 10_000, ev.max_frames, ev.min_frames, ev.seed, split="val")
+    nav = [c for c in manifest["cases"] if c["stratum"] == "navigation"]
+    ds = open_dataset(args.data)
+    scenes = SceneCache(ds, float(ev.get("voxel", 0.02)))
+    models = load_models(args.workdir)
+    ends = [annotation_end(ds, c) for c in nav]
+    base = None
+    for text in args.settings:
+        gen = config.generate.copy_and_resolve_references()
+        for key, value in parse_setting(text).items():
+            gen[key] = value
+        t0 = time.perf_counter()
+        rows = {}
+        for kind in ("head",) + (() if args.no_oracle else ("oracle",)):
+            reach, target = zip(*[scores(models, ds, seeded(nav, k), gen, scenes, fps,
+                                         goals=ends if kind == "oracle" else None) for k in range(args.seeds)])
+            rows[kind] = (np.mean(reach, axis=0), np.mean(target, axis=0))  # per case, over seeds
+        record = {"setting": text, "cases": len(nav), "rooms": len({c["scene"] for c in nav}), "seeds": args.seeds,
+                  "seconds": round(time.perf_counter() - t0, 1)}
+        ones = np.ones(len(nav))
+        for kind, (reach, target) in rows.items():
+            for name, v in (("goal_reach", reach), ("on_target", target)):
+                record[f"{kind}_{name}"] = _rounded(intervals.ratio_interval(v, ones))
+        if base is None:
+            base = rows
+        else:
+            record["head_goal_reach_minus_first"] = _rounded(
+                intervals.paired_interval(rows["head"][0], ones, base["head"][0], ones))
+        print(json.dumps(record), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
