@@ -15,8 +15,6 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from scemos_jax.models.matmul import dense_dot_general
-
 
 def dot_product_attention(q: jax.Array, k: jax.Array, v: jax.Array, mask: jax.Array,
                           head_major_kv: bool = False) -> jax.Array:
@@ -71,6 +69,6 @@ class TransformerBlock(nn.Module):
         c = x.shape[-1]
         x = x + SelfAttention(self.num_heads, self.dropout)(nn.LayerNorm()(x), mask, train, cache_mode,
                                                             write_pos, cache_size)
-        h = nn.Dense(self.mlp_ratio * c, dot_general=dense_dot_general)(nn.LayerNorm()(x))
-        h = nn.Dense(c, dot_general=dense_dot_general)(nn.gelu(h))
+        h = nn.Dense(self.mlp_ratio * c)(nn.LayerNorm()(x))
+        h = nn.Dense(c)(nn.gelu(h))
         return x + nn.Dropout(self.dropout, deterministic=not train)(h)
