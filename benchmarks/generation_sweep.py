@@ -22,10 +22,9 @@ import numpy as np
 from scemos_jax.configs import load_config
 from scemos_jax.dataset import open_dataset
 from scemos_jax.evaluate import intervals
-from scemos_jax.evaluate.case_scores import score_case
 from scemos_jax.evaluate.cases import annotation_end
 from scemos_jax.evaluate.manifest import build_manifest
-from scemos_jax.evaluate.runner import SceneCache, generate_cases, seeded
+from scemos_jax.evaluate.runner import SceneCache, generate_cases, score_cases, seeded
 from scemos_jax.generate import load_models
 
 
@@ -39,8 +38,7 @@ def parse_setting(text: str) -> dict:
 
 def scores(models, ds, cases, gen, scenes, fps, goals=None) -> tuple[np.ndarray, np.ndarray]:
     """(goal reached, on target) per case, 0/1."""
-    motions = generate_cases(models, ds, cases, gen, progress=False, goals=goals)
-    s = [score_case(m, fps, scenes.inputs(c), scenes.sdf(c["scene"])) for m, c in zip(motions, cases)]
+    s = score_cases(generate_cases(models, ds, cases, gen, progress=False, goals=goals), cases, scenes, fps)
     return np.array([x["goal_reach"][0] for x in s], float), np.array([x["on_target"][0] for x in s], float)
 
 

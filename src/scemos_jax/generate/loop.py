@@ -28,9 +28,9 @@ of the current pose (generate/goals.py): its goal head's reading of that capture
 the world target of `goal_targets` (B, 2) (the oracle row); the conditional rows carry it, the
 unconditional rows drop it with the BEV. Each capture's goal is recorded in world (x, z).
 
-Evaluation ablations only: `map_poses` (B, N, 3) samples token t's map at given (x, z, yaw) poses
-(ground-truth geometry) instead of the generated root; `forced_tokens` (B, N) replaces the planner's
-samples (teacher forcing). Shapes under jit are fixed per (batch, models), so no token recompiles.
+Evaluation ablations only (`Forcing`): `map_poses` (B, N, 3) samples token t's map at given
+(x, z, yaw) poses (ground-truth geometry) instead of the generated root; `tokens` (B, N) replace the
+planner's samples (teacher forcing). Shapes under jit are fixed per (batch, models), so no token recompiles.
 """
 
 from __future__ import annotations

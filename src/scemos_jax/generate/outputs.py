@@ -49,19 +49,17 @@ def write_outputs(motion: Any, out_dir: str, name: str, *, out_fps: float = 30.0
         "seed": np.int64(motion.seed), "spans": spans, "start": np.asarray(motion.start, np.float64),
         "yaw": np.float64(motion.yaw), "bvh_fit_error_mm": np.asarray([fit.error_mm["mean"], fit.error_mm["max"]]),
         "goals": np.asarray(motion.goals, np.float64).reshape(-1, 2), "goal_frames": goal_frames})
-    mesh, objects = scene_drawing(scene) if scene is not None else (None, [])
-    figure = dict(mesh=mesh, objects=objects, caption=f"{motion.scene_id} · seed {motion.seed}", size=video_size,
-                  annotations=[Annotation(int(a), int(b), t, "generated") for (a, b), t in zip(spans, motion.texts)])
-    if video:
-        from scemos_jax.viz.preview import render_motion_video
+    paths["mp4"] = paths["mp4"] if video else None
+    paths["png"] = paths["png"] if strip else None
+    if video or strip:  # the scene is read (a mesh file loaded) only for a picture
+        from scemos_jax.viz.preview import render_motion_strip, render_motion_video
 
-        render_motion_video(joints, out_fps, paths["mp4"], out_fps=out_fps, progress=progress, **figure)
-    else:
-        paths["mp4"] = None
-    if strip:
-        from scemos_jax.viz.preview import render_motion_strip
-
-        render_motion_strip(joints, out_fps, paths["png"], **figure)
-    else:
-        paths["png"] = None
+        mesh, objects = scene_drawing(scene) if scene is not None else (None, [])
+        notes = [Annotation(int(a), int(b), t, "generated") for (a, b), t in zip(spans, motion.texts)]
+        figure = dict(mesh=mesh, objects=objects, annotations=notes, size=video_size,
+                      caption=f"{motion.scene_id} · seed {motion.seed}")
+        if video:
+            render_motion_video(joints, out_fps, paths["mp4"], out_fps=out_fps, progress=progress, **figure)
+        if strip:
+            render_motion_strip(joints, out_fps, paths["png"], **figure)
     return {**paths, "frames": int(len(joints)), "bvh_fit_error_mm": fit.error_mm}
