@@ -4,11 +4,12 @@
         --settings "cfg_scale=2.5" "cfg_scale=1" "bev_every=5" "temperature=0.7" "top_k=10"
 
 Each setting overrides keys of the pipeline config's `generate` block (cfg_scale, temperature,
-top_k, greedy, bev_every). Cases: the navigation cases of the validation split (the evaluation's
+top_k, greedy, bev_every, steer). Cases: the navigation cases of the validation split (the evaluation's
 own case builder, `build_manifest(split="val")`), each run with --seeds paired seeds, every setting
 on the same cases and seeds, with the goal head's goals and with the oracle goal (the annotation's
-true end). Reported per setting: goal reach and on-target success with 95 % bootstrap intervals
-(cases resampled, as in the report), and the paired difference to the first setting. One JSON line per setting.
+true end). Reported per setting: goal reach, on-target success and the share of colliding frames
+(mean over cases) with 95 % bootstrap intervals (cases resampled, as in the report), and the paired
+difference of goal reach to the first setting. One JSON line per setting.
 """
 
 from __future__ import annotations
@@ -36,10 +37,11 @@ def parse_setting(text: str) -> dict:
     return out
 
 
-def scores(models, ds, cases, gen, scenes, fps, goals=None) -> tuple[np.ndarray, np.ndarray]:
-    """(goal reached, on target) per case, 0/1."""
+def scores(models, ds, cases, gen, scenes, fps, goals=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(goal reached, on target) per case, 0/1, and each case's share of colliding frames."""
     s = score_cases(generate_cases(models, ds, cases, gen, progress=False, goals=goals), cases, scenes, fps)
-    return np.array([x["goal_reach"][0] for x in s], float), np.array([x["on_target"][0] for x in s], float)
+    return (np.array([x["goal_reach"][0] for x in s], float), np.array([x["on_target"][0] for x in s], float),
+            np.array([x["collision_share"][0] / max(x["collision_share"][1], 1) for x in s], float))
 
 
 def _rounded(summary: dict) -> list:
@@ -72,14 +74,15 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         rows = {}
         for kind in ("head",) + (() if args.no_oracle else ("oracle",)):
-            reach, target = zip(*[scores(models, ds, seeded(nav, k), gen, scenes, fps,
-                                         goals=ends if kind == "oracle" else None) for k in range(args.seeds)])
-            rows[kind] = (np.mean(reach, axis=0), np.mean(target, axis=0))  # per case, over seeds
+            reach, target, collide = zip(*[scores(models, ds, seeded(nav, k), gen, scenes, fps,
+                                                  goals=ends if kind == "oracle" else None)
+                                           for k in range(args.seeds)])
+            rows[kind] = tuple(np.mean(v, axis=0) for v in (reach, target, collide))  # per case, over seeds
         record = {"setting": text, "cases": len(nav), "rooms": len({c["scene"] for c in nav}), "seeds": args.seeds,
                   "seconds": round(time.perf_counter() - t0, 1)}
         ones = np.ones(len(nav))
-        for kind, (reach, target) in rows.items():
-            for name, v in (("goal_reach", reach), ("on_target", target)):
+        for kind, (reach, target, collide) in rows.items():
+            for name, v in (("goal_reach", reach), ("on_target", target), ("collision_share", collide)):
                 record[f"{kind}_{name}"] = _rounded(intervals.ratio_interval(v, ones))
         if base is None:
             base = rows

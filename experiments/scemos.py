@@ -87,6 +87,9 @@ def get_config(arg=None):
     c.generate.greedy = False
     c.generate.bev_every = 0  # 0: the planner config's data.bev_stride (one window)
     c.generate.batch = 8  # scenes per generation call
+    # Goal steering (generate/steering.py): a bias toward tokens that bring the body nearer the goal
+    # the planner was given; 0 is the planner alone. Only for a planner with a goal input.
+    c.generate.steer = 5.0 if bool(c.planner.model.get("goal_input", False)) else 0.0
 
     c.evaluate = ml_collections.ConfigDict()
     c.evaluate.max_cases = 64  # manifest cases from the test split: every target case first, then in-place ones
@@ -99,6 +102,7 @@ def get_config(arg=None):
     c.evaluate.shuffled_bev = True  # the "SceMoS, BEV shuffled across cases" row
     c.evaluate.without_refiner = True  # the "SceMoS without refiner" row (same samples, decoded root kept)
     c.evaluate.oracle_goal = True  # the "SceMoS, oracle goal" row, for a planner with a goal input
+    c.evaluate.unsteered = True  # the "SceMoS, no steering" row, when generate.steer > 0 (the planner alone)
     c.evaluate.voxel = 0.02  # metres: the penetration grid (TRUMANS ships 2 cm voxels)
 
     # Optional baselines: A1 = the scene-agnostic tokenizer (scene.repr = none) with its own
@@ -134,6 +138,7 @@ def get_config(arg=None):
         c.planner.model.loss.goal_weight = 1.0
         c.planner.model.goal_input = True
         c.planner.model.goal_widths = (16, 32, 32)  # the head's convs would otherwise dominate the step
+        c.generate.steer = 5.0
         _steps(c.refiner, 200, batch=16)
         _steps(c.evaluator, 200, batch=16)
         c.evaluate.max_cases = 16

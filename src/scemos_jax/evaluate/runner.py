@@ -7,6 +7,7 @@ fed the tokenizer's codes of the test motion: their ceiling on the same cases), 
 scene-agnostic baseline, when W/baselines/a1 is trained), "SceMoS, BEV shuffled" (each case
 planned with another case's BEV) and, for a planner with a goal input, "SceMoS, oracle goal" (the
 same planner told the true end of the case's annotation instead of its goal head's estimate;
+"SceMoS, no steering": the same cases and seeds with goal steering off, generate/steering.py;
 `goal_head` reports that head's error at the first capture against chance). The sampled rows run `evaluate.seeds` times (paired seeds);
 Table 1 holds the first, the strata (navigation, at target, in place) all of them, with bootstrap
 intervals and the paired difference SceMoS − shuffled BEV. Table 2: reconstruction of each
@@ -37,6 +38,7 @@ TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reac
                   "penetration_mean_cm", "penetration_max_cm", "collision_share")
 SCEMOS, SHUFFLED, TEACHER = "SceMoS", "SceMoS, BEV shuffled", "teacher-forced GT tokens"
 ORACLE = "SceMoS, oracle goal"
+UNSTEERED = "SceMoS, no steering"
 
 
 class SceneCache:
@@ -119,7 +121,8 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
                       frames=max(c["frames"] for c in group), seed=int(group[0]["seed"]),
                       cfg_scale=float(gen_cfg.cfg_scale), temperature=float(gen_cfg.temperature),
                       top_k=int(gen_cfg.top_k), greedy=bool(gen_cfg.greedy),
-                      bev_every=int(gen_cfg.bev_every) or None)
+                      bev_every=int(gen_cfg.bev_every) or None,
+                      steer=float(gen_cfg.get("steer", 0.0)))  # configs from before goal steering: none
         ablations = {}
         if bev_scenes is not None:
             ablations["bev_scenes"] = [ds.scene(bev_scenes[b0 + i]) for i in range(len(group))]
@@ -253,6 +256,11 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
     if bool(ev.get("without_refiner", True)) and models.refiner is not None:
         # The same samples with the decoded root kept: what the refiner changes, and nothing else.
         add_row("SceMoS without refiner", unrefined)
+    if float(config.generate.get("steer", 0.0)) > 0 and bool(ev.get("unsteered", True)):
+        # The same cases and seeds with the planner alone choosing every token (steer 0).
+        plain = config.generate.copy_and_resolve_references()
+        plain.steer = 0.0
+        add_row(UNSTEERED, [generate_cases(models, ds, run, plain, progress) for run in runs])
     store = source.token_store(notes) if bool(ev.get("teacher_forced", True)) else None
     if store is not None:
         missing = sorted({c["sequence"] for c in cases} - set(store.by_id))
@@ -279,7 +287,7 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
                      f"{counts['target']} navigation / at-target cases")
     strata = [c["stratum"] for c in cases]
     paired = {f"{a} − {b}": case_scores.paired(per_case[a], per_case[b], strata, int(ev.seed))
-              for a, b in ((SCEMOS, SHUFFLED), (ORACLE, SCEMOS)) if a in per_case and b in per_case}
+              for a, b in ((SCEMOS, SHUFFLED), (ORACLE, SCEMOS), (SCEMOS, UNSTEERED)) if a in per_case and b in per_case}
     goal_head = {}
     if goal_input:  # the first capture's estimate is made before any token is sampled: the same every seed
         chance = goal_chance(source.goal_mean(notes), cases)

@@ -100,6 +100,15 @@ def get_loop(models: Any, sampling: Sampling, batch: int, bev_every: int | None,
     return loops[key]
 
 
+def default_steer(models: Any) -> float:
+    """Goal steering's default strength for these models: steering.DEFAULT_STRENGTH for a goal-input
+    planner whose code motion table is at hand, else 0 (the planner alone)."""
+    from scemos_jax.generate.steering import DEFAULT_STRENGTH
+
+    usable = bool(getattr(models.planner, "goal_input", False)) and models.code_motion is not None
+    return DEFAULT_STRENGTH if usable else 0.0
+
+
 def _distinct(scenes: list) -> tuple[list, list[int]]:
     """Distinct scenes by object identity (each gets one mesh tile, one BEV renderer) and each one's index."""
     distinct, index_of = [], []
@@ -159,8 +168,8 @@ def _refiner_fn(models: Any):
 def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None, yaws: Any = None, *,
              frames: int = 80, cfg_scale: float | None = None, seed: int = 0, temperature: float | None = None,
              top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
-             stop_at_end: bool = True, refine: bool = True, goal_targets: Any = None, progress: bool = False,
-             ablations: Ablations | None = None) -> list[GeneratedMotion]:
+             stop_at_end: bool = True, refine: bool = True, goal_targets: Any = None, steer: float | None = None,
+             progress: bool = False, ablations: Ablations | None = None) -> list[GeneratedMotion]:
     """Generate one motion per scene (B = len(scenes)) in one batched loop.
 
     texts: a string, a list of B strings, or B lists of chained instructions. starts: (B, 2) world
@@ -170,8 +179,10 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     config's `sampling` block. refine=False keeps the decoded root. goal_targets (B, 2) world
     (x, z) metres: where to go, for a goal-input planner (model.goal_input), given at every BEV
     capture in the body frame of the pose there instead of its goal head's estimate (the "SceMoS,
-    oracle goal" row of the evaluation; generate/goals.py). ablations: the evaluation's and the
-    benchmarks' switches (`Ablations`).
+    oracle goal" row of the evaluation; generate/goals.py). steer: goal steering's strength
+    (generate/steering.py; 0 is the planner alone; None: steering.DEFAULT_STRENGTH where the planner
+    has a goal input and the models carry the code motion table, else 0). ablations: the
+    evaluation's and the benchmarks' switches (`Ablations`).
     """
     ab = ablations or Ablations()
     scene_source, ground_truth_poses, bev_scenes = ab.scene_source, ab.ground_truth_poses, ab.bev_scenes
@@ -188,6 +199,10 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
         raise ScemosError(f"frames must be positive, got {frames}")
     instr = _instructions(texts, b)
     targets = check_targets(models.planner, goal_targets, b)
+    if steer is None:
+        steer = default_steer(models)
+    if not np.isfinite(steer) or steer < 0:
+        raise ScemosError(f"steer must be a finite strength >= 0, got {steer}")
     s = models.sampling
     sampling = Sampling(temperature=float(s.get("temperature", 1.0) if temperature is None else temperature),
                         top_k=int(s.get("top_k", 0) if top_k is None else top_k),
@@ -231,7 +246,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     loop = get_loop(models, sampling, b, bev_every, ab.no_cache, ab.no_stream)
     try:
         request = Request(texts=encoded, starts=start_xz, yaws=start_yaw, n_tokens=n_tokens, seed=seed,
-                          sampling=sampling, stop_at_end=stop_at_end, goal_targets=targets)
+                          sampling=sampling, stop_at_end=stop_at_end, goal_targets=targets, steer=float(steer))
         sensors = Sensors(heights=heights, encode_bev=encode_bev,
                           render_bev=lambda i, xz, yaw: renderers.render(bev_of[i], xz, yaw, seed=BEV_SEED))
         forcing = Forcing(map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),

@@ -20,6 +20,8 @@ import json
 import pathlib
 from typing import Any
 
+import numpy as np
+
 from scemos_jax.errors import DataError, ScemosError
 from scemos_jax.motion.normalize import NormStats, load_stats
 from scemos_jax.workdir import PLANNER, REFINER, STATS, TOKENIZER
@@ -35,8 +37,9 @@ class Models:
     when it has its own BEV CNN. fps: model frame rate; grid, radius, ceiling_cut: height maps;
     window_tokens: decoder window; context_tokens: planner context length; bev_every: tokens
     between BEV re-captures; bev_view, bev_extent: the BEV the planner was trained on ("corner" |
-    "overhead", the overhead side in metres); sampling: the planner config's defaults; workdir or
-    weights: where they were read.
+    "overhead", the overhead side in metres); sampling: the planner config's defaults; code_motion:
+    (K, 3) each code's mean root motion over a token for goal steering (generate/steering.py), or
+    None where the tokenizer's tokens are not at hand; workdir or weights: where they were read.
     """
 
     tokenizer: Any
@@ -62,6 +65,7 @@ class Models:
     sampling: dict = dataclasses.field(default_factory=lambda: {"guidance_scale": 1.0, "temperature": 1.0,
                                                                   "top_k": 0})
     encoders: dict = dataclasses.field(default_factory=dict)
+    code_motion: Any = None
     workdir: str = ""  # the pipeline workdir read, or "" for exported weights
     weights: str = ""  # the exported folder read (load_exported), or ""
     # compiled loops and refiner (generate/api.py), owned here so they live and die with these models
@@ -108,8 +112,9 @@ def load_models(workdir: str | pathlib.Path, *, require_refiner: bool = True, te
     refiner = None
     if (root / REFINER).is_dir():
         refiner = restore_model(root / REFINER, expected_task=REFINER, which=which)
-    return _assemble(root, (vq_cfg, vq_vars), (pl_cfg, pl_vars), refiner, load_stats(root / STATS), text_encoder,
-                     workdir=str(root))
+    stats = load_stats(root / STATS)
+    return _assemble(root, (vq_cfg, vq_vars), (pl_cfg, pl_vars), refiner, stats, text_encoder, workdir=str(root),
+                     code_motion=workdir_code_motion(root / TOKENIZER, which, stats, vq_cfg))
 
 
 def load_exported(folder: str | pathlib.Path, *, part: str = "", require_refiner: bool = True,
@@ -122,17 +127,44 @@ def load_exported(folder: str | pathlib.Path, *, part: str = "", require_refiner
     prefix = f"{part}/" if part else ""
     if require_refiner and not export.has(f"{prefix}{REFINER}.json"):
         raise DataError(f"{export.folder}: the export holds no {prefix}{REFINER}")
-    read = {name: export.model(prefix + name)[1:] for name in (TOKENIZER, PLANNER, REFINER)
-            if export.has(f"{prefix}{name}.json")}
+    infos = {name: export.model(prefix + name) for name in (TOKENIZER, PLANNER, REFINER)
+             if export.has(f"{prefix}{name}.json")}
+    read = {name: info[1:] for name, info in infos.items()}
     missing = [f"{prefix}{n}" for n in (TOKENIZER, PLANNER) if n not in read]
     if missing:
         raise DataError(f"{export.folder}: the export holds no {', '.join(missing)}")
+    table = infos[TOKENIZER][0].get("code_motion")  # exports made before goal steering have none
     return _assemble(export.folder / part, read[TOKENIZER], read[PLANNER], read.get(REFINER), export.stats(part),
-                     text_encoder, weights=str(export.folder))
+                     text_encoder, weights=str(export.folder),
+                     code_motion=None if table is None else np.asarray(table, np.float32))
+
+
+def workdir_code_motion(tokenizer_dir: pathlib.Path, which: str, stats: NormStats, config) -> np.ndarray | None:
+    """(K, 3) goal-steering table (steering.code_motion) from the train split of the tokens of the
+    tokenizer workdir's `which` checkpoint, or None when they were not written (no tokenize stage)."""
+    from scemos_jax.features.token_store import TokenStore
+    from scemos_jax.generate.steering import code_motion
+    from scemos_jax.train.tokens import tokens_dir
+
+    directory = pathlib.Path(tokens_dir(str(tokenizer_dir), which=which))
+    if not (directory / "meta.json").is_file():
+        return None
+    store = TokenStore(str(directory))
+    fpt = int(config.data.frames_per_token)
+    codes, recon = [], []
+    for s in store.meta["sequences"]:
+        if s["split"] == "train":
+            codes.append(np.asarray(store.codes[s["token_offset"]:s["token_offset"] + s["num_tokens"]]))
+            recon.append(np.asarray(store.recon[s["frame_offset"]:s["frame_offset"] + fpt * s["num_tokens"]]))
+    if not codes:
+        return None
+    si = np.concatenate(recon).astype(np.float64) * np.asarray(stats.std, np.float64) + np.asarray(stats.mean, np.float64)
+    return code_motion(np.concatenate(codes), si.reshape(-1, fpt, si.shape[-1]), float(config.data.fps),
+                       store.codebook_size)
 
 
 def _assemble(root: pathlib.Path, tokenizer, planner, refiner, stats: NormStats, text_encoder: Any,
-              workdir: str = "", weights: str = "") -> Models:
+              workdir: str = "", weights: str = "", code_motion: np.ndarray | None = None) -> Models:
     """Models from (config, variables) of the tokenizer, the planner and the refiner (or None); `root`
     names errors."""
     from scemos_jax.models.registry import build_model
@@ -164,7 +196,7 @@ def _assemble(root: pathlib.Path, tokenizer, planner, refiner, stats: NormStats,
         bev_every=int(data.get("bev_stride", window)), **bev_view_fields(pl_cfg),
         sampling=dict(sampling.to_dict()) if sampling is not None else {"guidance_scale": 1.0, "temperature": 1.0,
                                                                          "top_k": 0},
-        encoders={"text": str(pl_cfg.encoders.text), "bev": str(pl_cfg.encoders.bev)},
+        encoders={"text": str(pl_cfg.encoders.text), "bev": str(pl_cfg.encoders.bev)}, code_motion=code_motion,
         workdir=workdir, weights=weights)
 
 

@@ -27,6 +27,8 @@ A goal-input planner (model.goal_input) also gets, at every BEV capture, a goal 
 of the current pose (generate/goals.py): its goal head's reading of that capture's BEV and text, or
 the world target of `goal_targets` (B, 2) (the oracle row); the conditional rows carry it, the
 unconditional rows drop it with the BEV. Each capture's goal is recorded in world (x, z).
+With `Request.steer` > 0 every token's guided logits get generate/steering.py's bias toward the
+latest capture's goal (the models' code_motion table) before sampling.
 
 Evaluation ablations only (`Forcing`): `map_poses` (B, N, 3) samples token t's map at given
 (x, z, yaw) poses (ground-truth geometry) instead of the generated root; `tokens` (B, N) replace the
@@ -47,7 +49,7 @@ import numpy as np
 from tqdm import tqdm
 
 from scemos_jax.errors import ScemosError
-from scemos_jax.generate import decoder_steps, goals, planner_steps
+from scemos_jax.generate import decoder_steps, goals, planner_steps, steering
 from scemos_jax.generate.sampling import Sampling, mask_end, sample_tokens
 from scemos_jax.models.planner import special_ids
 from scemos_jax.motion.layout import FEATURE_DIM
@@ -79,7 +81,8 @@ class Request:
     (B, Lt, D), mask (B, Lt)); starts (B, 2) world metres, yaws (B,) radians; n_tokens: the token
     budget per motion; sampling: temperature and guidance scale (its static choices must be the
     loop's); goal_targets (B, 2) world (x, z) goals for a goal-input planner (None: its goal head's
-    estimates)."""
+    estimates); steer: goal steering's strength (0: the planner alone; needs a goal input and
+    models.code_motion)."""
 
     texts: list
     starts: np.ndarray
@@ -89,6 +92,7 @@ class Request:
     sampling: Sampling
     stop_at_end: bool = True
     goal_targets: np.ndarray | None = None
+    steer: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,6 +131,7 @@ class _Progress:
     goals: list
     goal_tokens: list
     step_index: int = 0
+    goal_world: np.ndarray | None = None  # (B, 2) the latest capture's goal (steering's target)
 
 
 def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -194,9 +199,9 @@ class RecursiveLoop:
         self._nulls: dict = {}  # the unconditional prefix cache per (text length, BEV feature) shape
         window, end_id = self.window, self.ids["end"]
 
-        def sample(logits, active, allow_end, forced, use_forced, key, step_index, temperature):
+        def sample(logits, bias, active, allow_end, forced, use_forced, key, step_index, temperature):
             key = jax.random.fold_in(key, step_index)
-            token = sample_tokens(mask_end(logits, end_id, allow_end), key, temperature, top_k, greedy)
+            token = sample_tokens(mask_end(logits + bias, end_id, allow_end), key, temperature, top_k, greedy)
             token = jnp.where(use_forced, forced, token)
             return token, active & (token != end_id)
 
@@ -288,6 +293,9 @@ class RecursiveLoop:
         for name, a in (("map_poses", forcing.map_poses), ("forced tokens", forcing.tokens)):
             if a is not None and (np.shape(a)[0] != b or np.shape(a)[1] < n):
                 raise ScemosError(f"{name} must cover {b} motions x {n} tokens, got {np.shape(a)}")
+        if request.steer and (not self.goal_input or self.m.code_motion is None):
+            raise ScemosError("goal steering needs a planner with a goal input (model.goal_input) and the "
+                              "tokenizer's code motion table (its tokens, or an export that carries it); use steer 0")
         if static_key(request.sampling) != static_key(self.sampling):
             raise ScemosError("this loop was compiled for other static sampling choices (guidance, greedy, top_k)")
 
@@ -305,6 +313,7 @@ class RecursiveLoop:
             estimate = (None if targets is not None else
                         np.asarray(self._locate(self.planner_params, text, text_mask, bev))[:, :2])
             goal, world = goals.capture_goal(st.pose, targets, estimate)
+            st.goal_world = world if st.goal_world is None else np.where(done[:, None], st.goal_world, world)
             for i in np.flatnonzero(~done):
                 st.goals[i].append(world[i])
                 st.goal_tokens[i].append(int(st.used[i]))
@@ -335,7 +344,9 @@ class RecursiveLoop:
             forced, use_forced = np.asarray(forcing.tokens)[np.arange(b), row].astype(np.int32), np.ones(b, bool)
         else:
             forced, use_forced = np.zeros(b, np.int32), np.zeros(b, bool)
-        token, emit = self._sample(logits, active, allow_end, forced, use_forced, key, np.int32(st.step_index),
+        bias = (steering.logit_bias(st.pose, st.goal_world, self.m.code_motion, request.steer, self.fpt / self.m.fps)
+                if request.steer else np.zeros(logits.shape, np.float32))
+        token, emit = self._sample(logits, bias, active, allow_end, forced, use_forced, key, np.int32(st.step_index),
                                    jnp.float32(request.sampling.temperature))
         decoded = self._pool.submit(self._decode_ready, st.dec, token, new_map, emit)
         logits, pstate = self._feed(self.gen_params, pstate, token, jnp.float32(request.sampling.cfg_scale))

@@ -7,7 +7,8 @@ Layout of an exported folder DIR (`scemos export-weights`):
                               "/"-joined keys ("params/encoder/Conv_0/kernel"); floats in the
                               export's dtype, integer and bool leaves as trained
     DIR/<model>.json          {"model", "task", "config" (its config.json), "checkpoint" {"which",
-                              "step", "digest"}, "dtype", "dataset" {"root", "identity"}, ...}
+                              "step", "digest"}, "dtype", "dataset" {"root", "identity"}, ...};
+                              the tokenizer's also "code_motion" (K x 3, goal steering's table)
     DIR/stats.npz             the normalisation statistics (a copy of W/stats.npz)
     DIR/pipeline.json         the pipeline config (its evaluate / generate settings)
     DIR/a1/...                the same for the A1 baseline (tokenizer, planner, refiner, stats.npz)
@@ -144,6 +145,16 @@ def _goal_mean(config) -> list | None:
     return [float(v) for v in train_goal_mean(config)]
 
 
+def _code_motion(train_dir: pathlib.Path, which: str, config) -> list | None:
+    """The tokenizer's goal-steering table (generate/steering.py) from its tokens, rounded to 0.1 mm
+    and 0.0001 rad, or None when the workdir has no tokens for that checkpoint."""
+    from scemos_jax.generate.load import workdir_code_motion
+    from scemos_jax.motion.normalize import load_stats
+
+    table = workdir_code_motion(train_dir, which, load_stats(train_dir.parent / layout.STATS), config)
+    return None if table is None else np.round(table.astype(np.float64), 4).tolist()
+
+
 def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", with_a1: bool = False) -> dict:
     """{relative path: bytes} of the export of pipeline workdir W (layout above), without the
     manifest. Each model is read through train.checkpoint.restore_model."""
@@ -166,6 +177,8 @@ def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", wi
                 "dataset": _dataset(config)}
         if info["task"] == "planner":
             info["train_goal_mean"] = _goal_mean(config)
+        if info["task"] == layout.TOKENIZER:
+            info["code_motion"] = _code_motion(train_dir, which, config)
         files[f"{name}.json"] = (json.dumps(info, indent=1, sort_keys=True) + "\n").encode()
     stats = [(layout.STATS, w / layout.STATS)] + ([(f"{A1}/{layout.STATS}", layout.baseline_dir(w) / layout.STATS)]
                                                  if with_a1 else [])

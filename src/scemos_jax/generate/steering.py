@@ -1,0 +1,77 @@
+"""Goal steering: a bias on the planner's logits toward tokens that bring the body nearer its goal.
+
+A goal-input planner is told at every BEV capture where to go (its goal head's reading of the
+overhead view and the text, or the oracle's target: generate/goals.py), and teacher-forced it uses
+that goal; but sampled over a walk it drifts (docs/decisions.md: a median 21° off the target's
+bearing even with the true goal), because its training rows only ever show the recorded walks,
+never a body that is off course. Steering closes that loop at sampling time, with what every code
+does to the root:
+
+- `code_motion`: per code k, the mean root motion over one token (left m, forward m, yaw change
+  rad, in the body frame where the token starts), measured on the tokenizer's own reconstructions
+  of the train split (codes are consistent: within a code the forward step varies by 3 cm against
+  16 cm across codes, the turn by 0.04 rad against 0.28);
+- `logit_bias`: for each code, the seconds it saves on an estimate of the time to the goal
+  (distance / SPEED + |bearing| / TURN_RATE, the bearing term faded in over the first metre),
+  per token duration, times `strength`. Within NEAR metres of the goal the bias is zero, so the
+  planner alone chooses how to stop, sit or lie there.
+
+strength 0 is the planner alone. The goal is the world (x, z) the loop gave at the latest capture.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scemos_jax.motion.layout import FEATURE_DIM, ROOT_PLANAR_VEL, ROOT_YAW_VEL
+from scemos_jax.motion.origin import MotionOrigin
+from scemos_jax.motion.trajectory import body_from_world, decode_host
+
+DEFAULT_STRENGTH = 5.0  # chosen on the validation rooms (BENCHMARKS.md, "Goal steering")
+SPEED = 1.0  # m/s: the time-to-goal estimate's walking speed
+TURN_RATE = 1.5  # rad/s: its turning speed
+NEAR = 0.3  # m: no bias this close to the goal
+
+
+def code_motion(codes: np.ndarray, recon: np.ndarray, fps: float, codebook_size: int) -> np.ndarray:
+    """(K, 3) float32 mean (left, forward, yaw change) of each code's token. codes: (N,) of one or
+    more sequences; recon: (N, frames_per_token, 263) their SI-unit reconstructions. Codes never
+    seen get zeros (no motion)."""
+    codes = np.asarray(codes, np.int64)
+    recon = np.asarray(recon, np.float64)
+    n, f = recon.shape[:2]
+    if recon.shape[2] != FEATURE_DIM or len(codes) != n:
+        raise ValueError(f"code_motion: codes {codes.shape} and recon {recon.shape} disagree")
+    # One velocity more than frames so that decode_host's last state is after all of the token's.
+    yaw_vel = np.concatenate([recon[..., ROOT_YAW_VEL][..., 0], np.zeros((n, 1))], axis=1)
+    planar = np.concatenate([recon[..., ROOT_PLANAR_VEL], np.zeros((n, 1, 2))], axis=1)
+    zero = np.zeros(n)
+    yaw, xz = decode_host(yaw_vel, planar, MotionOrigin(x=zero, z=zero, yaw=zero), fps)
+    per_token = np.concatenate([body_from_world(np.zeros((n, 3)), xz[:, -1]), yaw[:, -1:]], axis=1)
+    counts = np.bincount(codes, minlength=codebook_size).astype(np.float64)
+    sums = np.stack([np.bincount(codes, weights=per_token[:, j], minlength=codebook_size) for j in range(3)], 1)
+    return (sums / np.maximum(counts, 1.0)[:, None]).astype(np.float32)
+
+
+def time_to_goal(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """(B,) seconds estimated from poses (B, 3) (x, z, yaw) to world goals (B, 2)."""
+    left, forward = body_from_world(pose, goal).T
+    distance = np.hypot(left, forward)
+    bearing = np.abs(np.arctan2(left, forward))
+    return distance / SPEED + np.minimum(1.0, distance) * bearing / TURN_RATE
+
+
+def logit_bias(pose: np.ndarray, goal: np.ndarray, table: np.ndarray, strength: float,
+               token_seconds: float) -> np.ndarray:
+    """(B, K+1) float32: strength x the time each code saves toward `goal` (B, 2) from `pose` (B, 3),
+    in token durations; END and every code of a motion within NEAR of its goal get 0."""
+    pose, goal, table = (np.asarray(a, np.float64) for a in (pose, goal, table))
+    b, k = len(pose), len(table)
+    c, s = np.cos(pose[:, 2:3]), np.sin(pose[:, 2:3])
+    left, forward, turn = table[:, 0][None], table[:, 1][None], table[:, 2][None]
+    after = np.stack([pose[:, :1] + left * c + forward * s, pose[:, 1:2] - left * s + forward * c,
+                      pose[:, 2:3] + turn], axis=-1).reshape(b * k, 3)  # motion.trajectory's body-to-world
+    saved = time_to_goal(pose, goal)[:, None] - time_to_goal(after, np.repeat(goal, k, axis=0)).reshape(b, k)
+    near = np.hypot(*body_from_world(pose, goal).T) <= NEAR
+    bias = np.where(near[:, None], 0.0, float(strength) * saved / float(token_seconds))
+    return np.concatenate([bias, np.zeros((b, 1))], axis=1).astype(np.float32)

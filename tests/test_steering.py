@@ -1,0 +1,99 @@
+"""Goal steering (generate/steering.py): each code's root motion measured from reconstructions, the
+bias toward the goal, and the loop applying it to the motion's own pose and latest goal."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+import generate_workdir as gw  # noqa: E402
+from test_generate import floor  # noqa: E402
+
+from scemos_jax.errors import ScemosError  # noqa: E402
+from scemos_jax.generate import generate, load_models, steering  # noqa: E402
+from scemos_jax.motion.layout import FEATURE_DIM  # noqa: E402
+
+FPS = 10.0
+
+
+def _token(yaw_rate: float, left: float, forward: float, frames: int = 4) -> np.ndarray:
+    """SI features of one token with constant root velocities (rad/s, m/s)."""
+    f = np.zeros((frames, FEATURE_DIM))
+    f[:, 0], f[:, 1], f[:, 2] = yaw_rate, left, forward
+    return f
+
+
+def test_code_motion_integrates_each_codes_tokens_and_averages_them():
+    recon = np.stack([_token(0, 0, 1.0), _token(0, 0, 2.0), _token(0, 0.5, 0), _token(np.pi, 0, 0)])
+    table = steering.code_motion(np.array([0, 0, 1, 3]), recon, FPS, codebook_size=4)
+    np.testing.assert_allclose(table[0], [0, 0.6, 0], atol=1e-6)  # (0.4 + 0.8) / 2 forward
+    np.testing.assert_allclose(table[1], [0.2, 0, 0], atol=1e-6)  # 4 frames x 0.05 m to the left
+    np.testing.assert_allclose(table[2], [0, 0, 0], atol=1e-6)  # never seen: no motion
+    np.testing.assert_allclose(table[3], [0, 0, 0.4 * np.pi], atol=1e-6)  # 4 frames x pi/10
+    with pytest.raises(ValueError, match="disagree"):
+        steering.code_motion(np.array([0]), recon, FPS, codebook_size=4)
+
+
+# codes: 0 forward 0.4 m, 1 backward, 2 left 0.4 m, 3 right, 4 turn left on the spot, 5 still
+TABLE = np.array([[0, 0.4, 0], [0, -0.4, 0], [0.4, 0, 0], [-0.4, 0, 0], [0, 0, 0.5], [0, 0, 0]], np.float32)
+
+
+def test_the_bias_favours_codes_that_bring_the_body_nearer():
+    pose = np.array([[0.0, 0.0, 0.0]])  # yaw 0 faces +z; its left is +x
+    ahead = steering.logit_bias(pose, np.array([[0.0, 3.0]]), TABLE, 1.0, 0.4)[0]
+    assert ahead.shape == (7,) and ahead[6] == 0  # END is never biased
+    assert ahead[0] > 0 > ahead[1] and ahead[0] == ahead.max()
+    np.testing.assert_allclose(ahead[5], 0, atol=1e-9)  # standing still saves nothing
+    left = steering.logit_bias(pose, np.array([[3.0, 0.0]]), TABLE, 1.0, 0.4)[0]
+    assert left[2] == left.max() and left[3] == left.min() and left[4] > 0  # turning toward it helps too
+    np.testing.assert_allclose(steering.logit_bias(pose, np.array([[3.0, 0.0]]), TABLE, 4.0, 0.4)[0], 4 * left,
+                               rtol=1e-6)
+    assert not steering.logit_bias(pose, np.array([[0.1, 0.2]]), TABLE, 1.0, 0.4).any()  # within NEAR: the planner alone
+    # another pose: the table is applied in that pose's own frame
+    turned = steering.logit_bias(np.array([[5.0, 5.0, np.pi / 2]]), np.array([[8.0, 5.0]]), TABLE, 1.0, 0.4)[0]
+    assert turned[0] == turned.max()  # yaw pi/2 faces +x, where the goal is
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    w = gw.write_tiny_workdir(tmp_path_factory.mktemp("steer") / "W", planner_overrides=gw.GOAL_PLANNER)
+    m = load_models(w, text_encoder=gw.HashedTextEncoder())
+    assert m.code_motion is None  # no tokenize stage: steering is off by default
+    table = np.zeros((m.codebook_size, 3), np.float32)
+    table[7] = (0.0, 0.4, 0.0)  # forward
+    table[9] = (0.4, 0.0, 0.0)  # to the left
+    table[11] = (-0.4, 0.0, 0.0)  # to the right
+    return m, dataclasses.replace(m, code_motion=table)
+
+
+def _run(m, goal, steer, yaw=0.0):
+    [out] = generate(m, [floor()], ["walk to the sofa"], np.array([[4.0, 4.0]]), [yaw], frames=40, seed=0,
+                     cfg_scale=2.0, greedy=True, stop_at_end=False, refine=False, goal_targets=np.array([goal]),
+                     steer=steer)
+    return out
+
+
+def test_the_loop_steers_each_token_toward_the_given_goal(models):
+    plain, table = models
+    # A strength far above the random planner's logit range decides every greedy token: the code
+    # whose move lowers the time to the goal most, from the motion's own pose.
+    # (The first token only: later poses depend on what the random decoder makes of it.)
+    assert _run(table, [6.5, 4.0], 1e5).tokens[0] == 9  # the goal on the body's left (+x at yaw 0)
+    assert _run(table, [1.5, 4.0], 1e5).tokens[0] == 11  # on its right
+    assert _run(table, [4.0, 7.0], 1e5).tokens[0] == 7  # ahead
+    assert _run(table, [4.0, 7.0], 1e5, yaw=np.pi / 2).tokens[0] == 11  # facing +x, +z is on the right
+    # strength 0: the planner alone, token for token
+    np.testing.assert_array_equal(_run(table, [6.5, 4.0], 0.0).tokens, _run(plain, [6.5, 4.0], 0.0).tokens)
+
+
+def test_steering_needs_a_goal_input_and_the_table(models):
+    plain, _ = models
+    with pytest.raises(ScemosError, match="code motion table"):
+        _run(plain, [6.5, 4.0], 5.0)
+    with pytest.raises(ScemosError, match="steer must be"):
+        _run(plain, [6.5, 4.0], -1.0)
