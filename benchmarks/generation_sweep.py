@@ -7,9 +7,10 @@ Each setting overrides keys of the pipeline config's `generate` block (cfg_scale
 top_k, greedy, bev_every, steer). Cases: the navigation cases of the validation split (the evaluation's
 own case builder, `build_manifest(split="val")`), each run with --seeds paired seeds, every setting
 on the same cases and seeds, with the goal head's goals and with the oracle goal (the annotation's
-true end). Reported per setting: goal reach, on-target success and the share of colliding frames
-(mean over cases) with 95 % bootstrap intervals (cases resampled, as in the report), and the paired
-difference of goal reach to the first setting. One JSON line per setting.
+true end). Reported per setting: goal reach, on-target success (over the cases with an on-target
+rule: sit, lie, step up) and the share of colliding frames, each as the report computes it (sums
+over cases and seeds) with a 95 % bootstrap interval (cases resampled), and the paired difference
+of goal reach to the first setting. One JSON line per setting.
 """
 
 from __future__ import annotations
@@ -37,11 +38,12 @@ def parse_setting(text: str) -> dict:
     return out
 
 
-def scores(models, ds, cases, gen, scenes, fps, goals=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(goal reached, on target) per case, 0/1, and each case's share of colliding frames."""
+def scores(models, ds, cases, gen, scenes, fps, goals=None) -> dict:
+    """{metric: (num (n,), den (n,))} per case: goal reached and on target (den 0 where the case has
+    no on-target rule: walk-to cases), colliding frames over frames."""
     s = score_cases(generate_cases(models, ds, cases, gen, progress=False, goals=goals), cases, scenes, fps)
-    return (np.array([x["goal_reach"][0] for x in s], float), np.array([x["on_target"][0] for x in s], float),
-            np.array([x["collision_share"][0] / max(x["collision_share"][1], 1) for x in s], float))
+    return {k: (np.array([x[k][0] for x in s], float), np.array([x[k][1] for x in s], float))
+            for k in ("goal_reach", "on_target", "collision_share")}
 
 
 def _rounded(summary: dict) -> list:
@@ -74,21 +76,20 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         rows = {}
         for kind in ("head",) + (() if args.no_oracle else ("oracle",)):
-            reach, target, collide = zip(*[scores(models, ds, seeded(nav, k), gen, scenes, fps,
-                                                  goals=ends if kind == "oracle" else None)
-                                           for k in range(args.seeds)])
-            rows[kind] = tuple(np.mean(v, axis=0) for v in (reach, target, collide))  # per case, over seeds
+            per_seed = [scores(models, ds, seeded(nav, k), gen, scenes, fps, goals=ends if kind == "oracle" else None)
+                        for k in range(args.seeds)]
+            rows[kind] = {m: tuple(np.sum([s[m][i] for s in per_seed], axis=0) for i in (0, 1))  # summed over seeds
+                          for m in per_seed[0]}
         record = {"setting": text, "cases": len(nav), "rooms": len({c["scene"] for c in nav}), "seeds": args.seeds,
                   "seconds": round(time.perf_counter() - t0, 1)}
-        ones = np.ones(len(nav))
-        for kind, (reach, target, collide) in rows.items():
-            for name, v in (("goal_reach", reach), ("on_target", target), ("collision_share", collide)):
-                record[f"{kind}_{name}"] = _rounded(intervals.ratio_interval(v, ones))
+        for kind, metrics in rows.items():
+            for name, (num, den) in metrics.items():
+                record[f"{kind}_{name}"] = _rounded(intervals.ratio_interval(num, den))
         if base is None:
             base = rows
         else:
             record["head_goal_reach_minus_first"] = _rounded(
-                intervals.paired_interval(rows["head"][0], ones, base["head"][0], ones))
+                intervals.paired_interval(*rows["head"]["goal_reach"], *base["head"]["goal_reach"]))
         print(json.dumps(record), flush=True)
     return 0
 
