@@ -339,7 +339,7 @@ def test_evaluation_keeps_the_unrefined_samples_for_the_without_refiner_row(mode
             "instructions": TEXTS}
     gen_cfg = ConfigDict({"batch": 1, "cfg_scale": 2.0, "temperature": 1.0, "top_k": 0, "greedy": False, "bev_every": 0})
     unrefined = []
-    [refined] = runner.generate_cases(models, ds, [case], gen_cfg, progress=False, unrefined=unrefined)
+    [refined] = runner.generate_cases(models, ds, [case], gen_cfg, progress=False, other_root=unrefined)
     [raw] = generate(models, [room], [TEXTS], STARTS[:1], YAWS[:1], frames=FRAMES, seed=0, cfg_scale=2.0,
                      refine=False)
     np.testing.assert_allclose(unrefined[0], raw.joints[:FRAMES], atol=1e-6)

@@ -71,10 +71,10 @@ def models(tmp_path_factory):
     return m, dataclasses.replace(m, code_motion=table)
 
 
-def _run(m, goal, steer, yaw=0.0):
-    [out] = generate(m, [floor()], ["walk to the sofa"], np.array([[4.0, 4.0]]), [yaw], frames=40, seed=0,
-                     cfg_scale=2.0, greedy=True, stop_at_end=False, refine=False, goal_targets=np.array([goal]),
-                     steer=steer)
+def _run(m, goal, steer, yaw=0.0, **kw):
+    args = dict(frames=40, seed=0, cfg_scale=2.0, greedy=True, stop_at_end=False, refine=False,
+                goal_targets=np.array([goal]), steer=steer)
+    [out] = generate(m, [floor()], ["walk to the sofa"], np.array([[4.0, 4.0]]), [yaw], **{**args, **kw})
     return out
 
 
@@ -97,3 +97,27 @@ def test_steering_needs_a_goal_input_and_the_table(models):
         _run(plain, [6.5, 4.0], 5.0)
     with pytest.raises(ScemosError, match="steer must be"):
         _run(plain, [6.5, 4.0], -1.0)
+
+
+def test_with_steering_the_decoded_root_is_kept_and_the_evaluation_scores_both(models):
+    from ml_collections import ConfigDict
+
+    from scemos_jax.evaluate import runner
+    from scemos_jax.generate.api import default_refine
+
+    plain, table = models
+    assert default_refine(0.0) and not default_refine(5.0)
+    steered = _run(table, [6.5, 4.0], 5.0, refine=None)
+    np.testing.assert_array_equal(steered.joints, steered.unrefined_joints)  # the root steering chose
+    unsteered = _run(plain, [6.5, 4.0], 0.0, refine=None)
+    assert not np.allclose(unsteered.joints, unsteered.unrefined_joints, atol=1e-3)  # the refiner's root
+    # the evaluation's SceMoS row takes the default root, its twin row the other one
+    ds = type("Scenes", (), {"scene": lambda self, sid: floor()})()
+    case = {"scene": "a", "start": [4.0, 4.0], "yaw": 0.0, "frames": 40, "seed": 0, "instructions": ["walk to the sofa"]}
+    gen_cfg = ConfigDict({"batch": 1, "cfg_scale": 2.0, "temperature": 1.0, "top_k": 0, "greedy": True,
+                          "bev_every": 0, "steer": 5.0})
+    other = []
+    [main] = runner.generate_cases(table, ds, [case], gen_cfg, progress=False, other_root=other, goals=[[6.5, 4.0]])
+    both = _run(table, [6.5, 4.0], 5.0, refine=True, stop_at_end=True)
+    np.testing.assert_allclose(main, both.unrefined_joints[:40], atol=1e-6)
+    np.testing.assert_allclose(other[0], both.joints[:40], atol=1e-6)

@@ -1,7 +1,9 @@
 """`scemos evaluate`: run every manifest case through each method and score it (docs/evaluation.md).
 
-Rows of Table 1: "SceMoS" (W's models, scene read online from the generated motion), "SceMoS
-without refiner" (the same samples with the decoded root velocities kept), "ground truth" (the
+Rows of Table 1: "SceMoS" (W's models, scene read online from the generated motion; the root as
+`generate` gives it by default: the refiner's without goal steering, the decoded one with it),
+"SceMoS without refiner" or, with steering, "SceMoS with refiner" (the same samples with the other
+root), "ground truth" (the
 test motion of each case: the reference row), "teacher-forced GT tokens" (the decoder and refiner
 fed the tokenizer's codes of the test motion: their ceiling on the same cases), "A1" (the
 scene-agnostic baseline, when W/baselines/a1 is trained), "SceMoS, BEV shuffled" (each case
@@ -101,17 +103,22 @@ def teacher_cases(ds, cases: list, store, fps: float, frames_per_token: int) -> 
 
 
 def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=None,
-                   unrefined: list | None = None, teacher: list | None = None, goals: list | None = None,
+                   other_root: list | None = None, teacher: list | None = None, goals: list | None = None,
                    first_goals: list | None = None) -> list[np.ndarray]:
     """Generated world joints (T, 22, 3) per case, in batches of gen_cfg.batch; a batch's sampling
-    seed is the seed of its first case, its frame budget the longest case's. `unrefined`, when a
-    list, receives the same motions before the refiner replaced their root velocities; `teacher`,
+    seed is the seed of its first case, its frame budget the longest case's. The root is what
+    `generate` gives by default (the refiner's without goal steering, the decoded one with it:
+    api.default_refine); `other_root`, when a list, receives the same motions with the other one
+    (the SceMoS row's "without refiner" / "with refiner" twin); `teacher`,
     per case the tokens to decode instead of the planner's samples (teacher_cases); `goals`, per
     case the world (x, z) goal of a goal-input planner (the oracle row); `first_goals`, when a list,
     receives the world (x, z) goal each motion was given at its first capture."""
     from scemos_jax.generate import Ablations, generate
+    from scemos_jax.generate.api import default_refine
 
     batch = max(1, int(gen_cfg.get("batch", 8)))
+    steer = float(gen_cfg.get("steer", 0.0))  # configs from before goal steering: none
+    refined_first = default_refine(steer)
     out = []
     bar = tqdm(total=len(cases), desc="generate", unit="case", disable=not progress)
     for b0 in range(0, len(cases), batch):
@@ -121,8 +128,8 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
                       frames=max(c["frames"] for c in group), seed=int(group[0]["seed"]),
                       cfg_scale=float(gen_cfg.cfg_scale), temperature=float(gen_cfg.temperature),
                       top_k=int(gen_cfg.top_k), greedy=bool(gen_cfg.greedy),
-                      bev_every=int(gen_cfg.bev_every) or None,
-                      steer=float(gen_cfg.get("steer", 0.0)))  # configs from before goal steering: none
+                      bev_every=int(gen_cfg.bev_every) or None, steer=steer,
+                      refine=True if other_root is not None else refined_first)
         ablations = {}
         if bev_scenes is not None:
             ablations["bev_scenes"] = [ds.scene(bev_scenes[b0 + i]) for i in range(len(group))]
@@ -136,9 +143,12 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
         motions = generate(models, scenes, [c["instructions"] for c in group], **kwargs)
         if first_goals is not None:
             first_goals += [np.asarray(m.goals[0], np.float64) for m in motions]
-        out += [np.asarray(m.joints, np.float64)[:c["frames"]] for m, c in zip(motions, group)]
-        if unrefined is not None:
-            unrefined += [np.asarray(m.unrefined_joints, np.float64)[:c["frames"]] for m, c in zip(motions, group)]
+        first, second = ("joints", "unrefined_joints") if refined_first else ("unrefined_joints", "joints")
+        if other_root is None:
+            first = "joints"  # generated with the default root
+        out += [np.asarray(getattr(m, first), np.float64)[:c["frames"]] for m, c in zip(motions, group)]
+        if other_root is not None:
+            other_root += [np.asarray(getattr(m, second), np.float64)[:c["frames"]] for m, c in zip(motions, group)]
         bar.update(len(group))
     bar.close()
     return out
@@ -247,15 +257,18 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
     text_emb = embedder.embed_texts([c["instructions"][0] for c in cases], models.text_encoder)
     add_row("ground truth", [gt], self_reference=True)
     goal_input = bool(models.planner.goal_input)
-    sampled, unrefined, head_goals = [], [], [] if goal_input else None
+    sampled, other, head_goals = [], [], [] if goal_input else None
     for k, run in enumerate(runs):
-        unrefined.append([])
-        sampled.append(generate_cases(models, ds, run, config.generate, progress, unrefined=unrefined[-1],
+        other.append([])
+        sampled.append(generate_cases(models, ds, run, config.generate, progress, other_root=other[-1],
                                       first_goals=head_goals if k == 0 else None))
     add_row(SCEMOS, sampled)
     if bool(ev.get("without_refiner", True)) and models.refiner is not None:
-        # The same samples with the decoded root kept: what the refiner changes, and nothing else.
-        add_row("SceMoS without refiner", unrefined)
+        # The same samples with the other root: what the refiner changes, and nothing else.
+        from scemos_jax.generate.api import default_refine
+
+        refined = default_refine(float(config.generate.get("steer", 0.0)))
+        add_row("SceMoS without refiner" if refined else "SceMoS with refiner", other)
     if float(config.generate.get("steer", 0.0)) > 0 and bool(ev.get("unsteered", True)):
         # The same cases and seeds with the planner alone choosing every token (steer 0).
         plain = config.generate.copy_and_resolve_references()

@@ -109,6 +109,14 @@ def default_steer(models: Any) -> float:
     return DEFAULT_STRENGTH if usable else 0.0
 
 
+def default_refine(steer: float) -> bool:
+    """Whether the refiner's root replaces the decoded one by default: only without goal steering.
+    Steering chose each token from the decoded root's pose, toward the goal; the refiner re-derives
+    the root from the body's motion alone and undoes those corrections (on the validation rooms it
+    cost 0.05 of navigation goal reach and 0.16 of on-target success; BENCHMARKS.md)."""
+    return not float(steer)
+
+
 def _distinct(scenes: list) -> tuple[list, list[int]]:
     """Distinct scenes by object identity (each gets one mesh tile, one BEV renderer) and each one's index."""
     distinct, index_of = [], []
@@ -168,7 +176,7 @@ def _refiner_fn(models: Any):
 def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None, yaws: Any = None, *,
              frames: int = 80, cfg_scale: float | None = None, seed: int = 0, temperature: float | None = None,
              top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
-             stop_at_end: bool = True, refine: bool = True, goal_targets: Any = None, steer: float | None = None,
+             stop_at_end: bool = True, refine: bool | None = None, goal_targets: Any = None, steer: float | None = None,
              progress: bool = False, ablations: Ablations | None = None) -> list[GeneratedMotion]:
     """Generate one motion per scene (B = len(scenes)) in one batched loop.
 
@@ -176,7 +184,8 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     (x, z) metres or None (a free spot); yaws: (B,) radians or None. frames: the budget in model
     frames (rounded up to whole tokens); a motion is shorter when its last instruction ends (END)
     first, unless stop_at_end=False. cfg_scale / temperature / top_k default to the planner
-    config's `sampling` block. refine=False keeps the decoded root. goal_targets (B, 2) world
+    config's `sampling` block. refine: the refiner's root velocities replace the decoded ones
+    (None: `default_refine(steer)`, yes without goal steering, no with it). goal_targets (B, 2) world
     (x, z) metres: where to go, for a goal-input planner (model.goal_input), given at every BEV
     capture in the body frame of the pose there instead of its goal head's estimate (the "SceMoS,
     oracle goal" row of the evaluation; generate/goals.py). steer: goal steering's strength
@@ -203,6 +212,8 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
         steer = default_steer(models)
     if not np.isfinite(steer) or steer < 0:
         raise ScemosError(f"steer must be a finite strength >= 0, got {steer}")
+    if refine is None:
+        refine = default_refine(steer)
     s = models.sampling
     sampling = Sampling(temperature=float(s.get("temperature", 1.0) if temperature is None else temperature),
                         top_k=int(s.get("top_k", 0) if top_k is None else top_k),
