@@ -38,6 +38,14 @@ def parse_setting(text: str) -> dict:
     return out
 
 
+def generate_block(config, setting: str):
+    """The pipeline config's `generate` block with one setting's overrides ("key=value,key=value")."""
+    gen = config.generate.copy_and_resolve_references()
+    for key, value in parse_setting(setting).items():
+        gen[key] = value
+    return gen
+
+
 def scores(models, ds, cases, gen, scenes, fps, goals=None) -> dict:
     """{metric: (num (n,), den (n,))} per case: goal reached and on target (den 0 where the case has
     no on-target rule: walk-to cases), colliding frames over frames."""
@@ -50,29 +58,37 @@ def _rounded(summary: dict) -> list:
     return [None if summary[k] is None else round(summary[k], 3) for k in ("value", "low", "high")]
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(ap: argparse.ArgumentParser, default_setting: str) -> None:
+    """The options this script shares with benchmarks/navigation_paths.py."""
     ap.add_argument("--workdir", required=True)
     ap.add_argument("--data", required=True)
     ap.add_argument("--config", default="experiments/scemos.py:synthetic")
     ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--settings", nargs="+", default=["cfg_scale=2.5"])
-    ap.add_argument("--no-oracle", action="store_true", help="skip the oracle-goal runs")
-    args = ap.parse_args(argv)
+    ap.add_argument("--settings", nargs="+", default=[default_setting])
 
+
+def validation_navigation(args) -> tuple:
+    """(config, navigation cases of the val split, dataset, SceneCache, models, each case's annotation end)."""
     config = load_config(args.config)
     fps, ev = float(config.data.fps), config.evaluate
     manifest = build_manifest(args.data, fps, 10_000, ev.max_frames, ev.min_frames, ev.seed, split="val")
     nav = [c for c in manifest["cases"] if c["stratum"] == "navigation"]
     ds = open_dataset(args.data)
-    scenes = SceneCache(ds, float(ev.get("voxel", 0.02)))
-    models = load_models(args.workdir)
-    ends = [annotation_end(ds, c) for c in nav]
+    return (config, nav, ds, SceneCache(ds, float(ev.get("voxel", 0.02))), load_models(args.workdir),
+            [annotation_end(ds, c) for c in nav])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(ap, "cfg_scale=2.5")
+    ap.add_argument("--no-oracle", action="store_true", help="skip the oracle-goal runs")
+    args = ap.parse_args(argv)
+
+    config, nav, ds, scenes, models, ends = validation_navigation(args)
+    fps = float(config.data.fps)
     base = None
     for text in args.settings:
-        gen = config.generate.copy_and_resolve_references()
-        for key, value in parse_setting(text).items():
-            gen[key] = value
+        gen = generate_block(config, text)
         t0 = time.perf_counter()
         rows = {}
         for kind in ("head",) + (() if args.no_oracle else ("oracle",)):

@@ -27,17 +27,12 @@ import sys
 import numpy as np
 
 from scemos_jax.body import capsules
-from scemos_jax.configs import load_config
-from scemos_jax.dataset import open_dataset
 from scemos_jax.evaluate import metrics
-from scemos_jax.evaluate.cases import annotation_end
 from scemos_jax.evaluate.interaction import rectangle_distance
-from scemos_jax.evaluate.manifest import build_manifest
 from scemos_jax.evaluate.runner import SceneCache, generate_cases, seeded
-from scemos_jax.generate import load_models
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-from generation_sweep import parse_setting  # noqa: E402
+from generation_sweep import add_arguments, generate_block, validation_navigation  # noqa: E402
 
 
 def _signed_angle(a: np.ndarray, b: np.ndarray) -> float:
@@ -88,26 +83,13 @@ def path_figures(motions: list, cases: list, ends: list, scenes: SceneCache, ds)
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--workdir", required=True)
-    ap.add_argument("--data", required=True)
-    ap.add_argument("--config", default="experiments/scemos.py:synthetic")
-    ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--settings", nargs="+", default=["steer=0"])
+    add_arguments(ap, "steer=0")
     ap.add_argument("--oracle", action="store_true", help="also with the oracle goal")
     args = ap.parse_args(argv)
 
-    config = load_config(args.config)
-    fps, ev = float(config.data.fps), config.evaluate
-    manifest = build_manifest(args.data, fps, 10_000, ev.max_frames, ev.min_frames, ev.seed, split="val")
-    nav = [c for c in manifest["cases"] if c["stratum"] == "navigation"]
-    ds = open_dataset(args.data)
-    scenes = SceneCache(ds, float(ev.get("voxel", 0.02)))
-    models = load_models(args.workdir)
-    ends = [annotation_end(ds, c) for c in nav]
+    config, nav, ds, scenes, models, ends = validation_navigation(args)
     for text in args.settings:
-        gen = config.generate.copy_and_resolve_references()
-        for key, value in parse_setting(text).items():
-            gen[key] = value
+        gen = generate_block(config, text)
         for kind in ("head",) + (("oracle",) if args.oracle else ()):
             motions, cases = [], []
             for k in range(args.seeds):
