@@ -9,6 +9,8 @@ This walks the manifest's batches in order (paired seed --seed-index), scores ev
 case with the evaluation's own rules, and writes a four-frame strip (`scemos generate --strip`'s
 figure) of the first --successes that reach their target and the first --failures that do not,
 plus `cases.json` with each pictured case's text, scores and start distance. One JSON line on stdout.
+With --tally it goes on through every navigation case and adds, per action, how many reached the
+goal and how many were on target (the report pools the actions of a stratum).
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ def main(argv=None) -> int:
     ap.add_argument("--successes", type=int, default=2)
     ap.add_argument("--failures", type=int, default=1)
     ap.add_argument("--out", required=True, help="folder for the PNGs and cases.json")
+    ap.add_argument("--tally", action="store_true", help="score every navigation case, per action")
     args = ap.parse_args(argv)
 
     config = load_config(args.config)
@@ -63,6 +66,7 @@ def main(argv=None) -> int:
     batch = max(1, int(gen.get("batch", 8)))
     want = {True: args.successes, False: args.failures}
     picked: list[dict] = []
+    tally: dict = {}  # action -> [cases, goal reached, on-target cases, on target]
     os.makedirs(args.out, exist_ok=True)
     for b0 in range(0, len(cases), batch):
         group = cases[b0:b0 + batch]
@@ -74,6 +78,11 @@ def main(argv=None) -> int:
                 continue
             scores = score_case(joints, fps, scenes.inputs(case), scenes.sdf(case["scene"]))
             reached = bool(scores["goal_reach"][0])
+            t = tally.setdefault(case["action"], [0, 0, 0, 0])
+            t[0] += 1
+            t[1] += int(reached)
+            t[2] += int(scores["on_target"][1])
+            t[3] += int(scores["on_target"][0])
             if want[reached] <= 0:
                 continue
             want[reached] -= 1
@@ -88,10 +97,14 @@ def main(argv=None) -> int:
                            "start_distance_m": case.get("start_distance"), "seed": case["seed"],
                            "goal_reach": reached, "on_target": scores["on_target"],
                            "contact": scores["contact"], "collision_share": scores["collision_share"]})
-        if want[True] <= 0 and want[False] <= 0:
+        if want[True] <= 0 and want[False] <= 0 and not args.tally:
             break
     atomic_write_text(os.path.join(args.out, "cases.json"), json.dumps(picked, indent=1) + "\n")
-    print(json.dumps({"pictured": len(picked), "missing": want, "out": args.out}))
+    out = {"pictured": len(picked), "missing": want, "out": args.out}
+    if args.tally:
+        out["by_action"] = {a: dict(zip(("cases", "goal_reached", "on_target_cases", "on_target"), v))
+                            for a, v in sorted(tally.items())}
+    print(json.dumps(out))
     return 0
 
 
