@@ -89,6 +89,7 @@ def get_config(arg=None):
     c.generate.batch = 8  # scenes per generation call
     # Goal steering (generate/steering.py): a bias toward tokens that bring the body nearer the goal
     # the planner was given; 0 is the planner alone. Only for a planner with a goal input.
+    # (read off the variant's planner: overriding model.goal_input=false needs --config.generate.steer=0 too)
     c.generate.steer = 5.0 if bool(c.planner.model.get("goal_input", False)) else 0.0
 
     c.evaluate = ml_collections.ConfigDict()
@@ -98,9 +99,9 @@ def get_config(arg=None):
     c.evaluate.min_frames = 16
     c.evaluate.seed = 0
     c.evaluate.seeds = 3  # paired sampling seeds per case for the sampled rows (the strata's intervals)
-    c.evaluate.teacher_forced = True  # the "teacher-forced GT tokens" row: the decoder and refiner's ceiling
+    c.evaluate.teacher_forced = True  # the "teacher-forced GT tokens" row: the decoder (and refiner, without steering) on true tokens
     c.evaluate.shuffled_bev = True  # the "SceMoS, BEV shuffled across cases" row
-    c.evaluate.without_refiner = True  # the "SceMoS without refiner" row (same samples, decoded root kept)
+    c.evaluate.without_refiner = True  # SceMoS's twin row, same samples with the other root ("with refiner" when steering)
     c.evaluate.oracle_goal = True  # the "SceMoS, oracle goal" row, for a planner with a goal input
     c.evaluate.unsteered = True  # the "SceMoS, no steering" row, when generate.steer > 0 (the planner alone)
     c.evaluate.voxel = 0.02  # metres: the penetration grid (TRUMANS ships 2 cm voxels)

@@ -16,16 +16,13 @@ from test_generate import floor  # noqa: E402
 
 from scemos_jax.errors import ScemosError  # noqa: E402
 from scemos_jax.generate import generate, load_models, steering  # noqa: E402
-from scemos_jax.motion.layout import FEATURE_DIM  # noqa: E402
 
 FPS = 10.0
 
 
 def _token(yaw_rate: float, left: float, forward: float, frames: int = 4) -> np.ndarray:
-    """SI features of one token with constant root velocities (rad/s, m/s)."""
-    f = np.zeros((frames, FEATURE_DIM))
-    f[:, 0], f[:, 1], f[:, 2] = yaw_rate, left, forward
-    return f
+    """Root channels (SI: features[..., :3]) of one token with constant velocities (rad/s, m/s)."""
+    return np.tile([yaw_rate, left, forward], (frames, 1)).astype(np.float64)
 
 
 def test_code_motion_integrates_each_codes_tokens_and_averages_them():

@@ -57,7 +57,8 @@ def add_arguments(parser) -> None:
                              "estimate from the BEV and the text)")
     parser.add_argument("--steer", type=float, default=None, metavar="S",
                         help="goal steering's strength: 0 lets the planner alone choose every token (default: 5 for "
-                             "a planner with a goal input, else 0; docs/generation.md)")
+                             "a planner with a goal input whose models carry the code motion table, else 0; "
+                             "docs/generation.md)")
     parser.add_argument("--no-video", action="store_true", help="skip the MP4")
     parser.add_argument("--strip", action="store_true", help="also a PNG of four frames, first to last")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")

@@ -4,8 +4,8 @@ Rows of Table 1: "SceMoS" (W's models, scene read online from the generated moti
 `generate` gives it by default: the refiner's without goal steering, the decoded one with it),
 "SceMoS without refiner" or, with steering, "SceMoS with refiner" (the same samples with the other
 root), "ground truth" (the
-test motion of each case: the reference row), "teacher-forced GT tokens" (the decoder and refiner
-fed the tokenizer's codes of the test motion: their ceiling on the same cases), "A1" (the
+test motion of each case: the reference row), "teacher-forced GT tokens" (the decoder, and the
+refiner where the default root is its, fed the tokenizer's codes of the test motion, open loop), "A1" (the
 scene-agnostic baseline, when W/baselines/a1 is trained), "SceMoS, BEV shuffled" (each case
 planned with another case's BEV) and, for a planner with a goal input, "SceMoS, oracle goal" (the
 same planner told the true end of the case's annotation instead of its goal head's estimate;

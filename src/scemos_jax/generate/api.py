@@ -8,7 +8,8 @@
 Scenes are dataset `Scene`s, trimeshes or mesh paths. Each motion gets a list of chained
 instructions (all motions in one call the same number). Starts default to a free spot of each
 scene and the heading towards its free area. The loop is `loop.RecursiveLoop`; afterwards the
-refiner's root velocities replace the decoded ones and the features become world joints.
+refiner's root velocities replace the decoded ones (unless goal steering chose the root:
+`default_refine`) and the features become world joints.
 """
 
 from __future__ import annotations

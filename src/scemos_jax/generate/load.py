@@ -151,16 +151,16 @@ def workdir_code_motion(tokenizer_dir: pathlib.Path, which: str, stats: NormStat
         return None
     store = TokenStore(str(directory))
     fpt = int(config.data.frames_per_token)
-    codes, recon = [], []
+    codes, root = [], []
     for s in store.meta["sequences"]:
-        if s["split"] == "train":
+        if s["split"] == "train":  # only the root channels (3 of 263) are read off the memory map
             codes.append(np.asarray(store.codes[s["token_offset"]:s["token_offset"] + s["num_tokens"]]))
-            recon.append(np.asarray(store.recon[s["frame_offset"]:s["frame_offset"] + fpt * s["num_tokens"]]))
+            root.append(np.asarray(store.recon[s["frame_offset"]:s["frame_offset"] + fpt * s["num_tokens"], :3]))
     if not codes:
         return None
-    si = np.concatenate(recon).astype(np.float64) * np.asarray(stats.std, np.float64) + np.asarray(stats.mean, np.float64)
-    return code_motion(np.concatenate(codes), si.reshape(-1, fpt, si.shape[-1]), float(config.data.fps),
-                       store.codebook_size)
+    std, mean = (np.asarray(v, np.float64)[:3] for v in (stats.std, stats.mean))
+    si = np.concatenate(root).astype(np.float64) * std + mean
+    return code_motion(np.concatenate(codes), si.reshape(-1, fpt, 3), float(config.data.fps), store.codebook_size)
 
 
 def _assemble(root: pathlib.Path, tokenizer, planner, refiner, stats: NormStats, text_encoder: Any,

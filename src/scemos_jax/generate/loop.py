@@ -21,7 +21,8 @@ Per instruction k and per chunk of at most `bev_every` tokens (the planner confi
      of motion.trajectory) to the last frame of token t: the next map is sampled there.
   END (or the instruction's share of the frame budget) closes an instruction; the next one
   starts at step 1 with its own text and the tokens so far as context.
-After the loop the refiner's root velocities replace the decoded ones (`api.py`).
+After the loop the refiner's root velocities replace the decoded ones, unless goal steering chose
+the root (`api.default_refine`).
 
 A goal-input planner (model.goal_input) also gets, at every BEV capture, a goal in the body frame
 of the current pose (generate/goals.py): its goal head's reading of that capture's BEV and text, or

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scemos_jax.motion.layout import FEATURE_DIM, ROOT_PLANAR_VEL, ROOT_YAW_VEL
+from scemos_jax.motion.layout import ROOT_PLANAR_VEL, ROOT_YAW_VEL
 from scemos_jax.motion.origin import MotionOrigin
 from scemos_jax.motion.trajectory import body_from_world, decode_host
 
@@ -33,18 +33,18 @@ TURN_RATE = 1.5  # rad/s: its turning speed
 NEAR = 0.3  # m: no bias this close to the goal
 
 
-def code_motion(codes: np.ndarray, recon: np.ndarray, fps: float, codebook_size: int) -> np.ndarray:
+def code_motion(codes: np.ndarray, root: np.ndarray, fps: float, codebook_size: int) -> np.ndarray:
     """(K, 3) float32 mean (left, forward, yaw change) of each code's token. codes: (N,) of one or
-    more sequences; recon: (N, frames_per_token, 263) their SI-unit reconstructions. Codes never
-    seen get zeros (no motion)."""
+    more sequences; root: (N, frames_per_token, 3) their reconstructions' root channels in SI units
+    (features[..., :3]: yaw velocity, left and forward velocity). Codes never seen get zeros."""
     codes = np.asarray(codes, np.int64)
-    recon = np.asarray(recon, np.float64)
-    n, f = recon.shape[:2]
-    if recon.shape[2] != FEATURE_DIM or len(codes) != n:
-        raise ValueError(f"code_motion: codes {codes.shape} and recon {recon.shape} disagree")
+    root = np.asarray(root, np.float64)
+    n = root.shape[0]
+    if root.ndim != 3 or root.shape[2] != ROOT_PLANAR_VEL.stop or len(codes) != n:
+        raise ValueError(f"code_motion: codes {codes.shape} and root channels {root.shape} disagree")
     # One velocity more than frames so that decode_host's last state is after all of the token's.
-    yaw_vel = np.concatenate([recon[..., ROOT_YAW_VEL][..., 0], np.zeros((n, 1))], axis=1)
-    planar = np.concatenate([recon[..., ROOT_PLANAR_VEL], np.zeros((n, 1, 2))], axis=1)
+    yaw_vel = np.concatenate([root[..., ROOT_YAW_VEL][..., 0], np.zeros((n, 1))], axis=1)
+    planar = np.concatenate([root[..., ROOT_PLANAR_VEL], np.zeros((n, 1, 2))], axis=1)
     zero = np.zeros(n)
     yaw, xz = decode_host(yaw_vel, planar, MotionOrigin(x=zero, z=zero, yaw=zero), fps)
     per_token = np.concatenate([body_from_world(np.zeros((n, 3)), xz[:, -1]), yaw[:, -1:]], axis=1)
