@@ -206,3 +206,14 @@ def test_evaluate_from_weights_on_another_dataset(exported, tmp_path):
     assert any("Table 2" in n for n in report["notes"])  # no stored reconstructions in an export
     assert (out.parent / "report.md").is_file() and (out.parent / "report.manifest.json").is_file()
     assert set(report["checkpoints"]) == {"which", *MODELS}
+
+
+def test_the_export_carries_the_goal_steering_table(workdir, tmp_path):
+    from test_steering import check_table, write_tokens
+
+    if not (workdir / "tokenizer" / "tokens").exists():
+        write_tokens(workdir)  # the planner has no goal input: generation is unchanged (steer 0)
+    assert _export(workdir, tmp_path / "out") == 0
+    info = json.loads((tmp_path / "out" / "tokenizer.json").read_text())
+    assert len(info["code_motion"]) == load_models(workdir, text_encoder=gw.HashedTextEncoder()).codebook_size
+    check_table(load_exported(tmp_path / "out", text_encoder=gw.HashedTextEncoder()).code_motion)

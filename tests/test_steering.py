@@ -118,3 +118,39 @@ def test_with_steering_the_decoded_root_is_kept_and_the_evaluation_scores_both(m
     both = _run(table, [6.5, 4.0], 5.0, refine=True, stop_at_end=True)
     np.testing.assert_allclose(main, both.unrefined_joints[:40], atol=1e-6)
     np.testing.assert_allclose(other[0], both.joints[:40], atol=1e-6)
+
+
+
+def write_tokens(w: pathlib.Path) -> None:
+    """A tokens folder for W's tokenizer as `scemos tokenize` writes it: code 3 steps 0.4 m forward,
+    code 5 turns 0.2 rad, code 7 only in a test sequence (which must be left out)."""
+    import json
+
+    from scemos_jax.motion.normalize import load_stats
+    from scemos_jax.train.tokens import tokens_dir
+
+    stats = load_stats(w / "stats.npz")
+    folder = pathlib.Path(tokens_dir(str(w / "tokenizer")))
+    folder.mkdir(parents=True)
+    si = np.concatenate([_token(0, 0, 1.0), _token(0, 0, 1.0), _token(0.5, 0, 0), _token(0, 2.0, 0)])
+    full = np.tile(np.asarray(stats.mean, np.float64), (len(si), 1))
+    full[:, :3] = si
+    np.save(folder / "codes.npy", np.array([3, 3, 5, 7], np.int32))
+    np.save(folder / "recon.npy", ((full - stats.mean) / stats.std).astype(np.float32))
+    seqs = [{"id": "a", "split": "train", "token_offset": 0, "num_tokens": 3, "frame_offset": 0},
+            {"id": "b", "split": "test", "token_offset": 3, "num_tokens": 1, "frame_offset": 12}]
+    codebook = json.loads((w / "tokenizer" / "config.json").read_text())["model"]["codebook_size"]
+    (folder / "meta.json").write_text(json.dumps({"codebook_size": codebook, "sequences": seqs}))
+
+
+def check_table(table) -> None:
+    np.testing.assert_allclose(table[3], [0, 0.4, 0], atol=1e-4)
+    np.testing.assert_allclose(table[5], [0, 0, 0.2], atol=1e-4)
+    np.testing.assert_allclose(table[7], 0, atol=1e-9)  # only in the test split: not measured
+
+
+def test_the_table_is_measured_on_the_train_split_of_the_tokens_folder(tmp_path):
+    w = gw.write_tiny_workdir(tmp_path / "W", planner_overrides=gw.GOAL_PLANNER)
+    assert load_models(w, text_encoder=gw.HashedTextEncoder()).code_motion is None
+    write_tokens(w)
+    check_table(load_models(w, text_encoder=gw.HashedTextEncoder()).code_motion)
