@@ -143,12 +143,12 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
         motions = generate(models, scenes, [c["instructions"] for c in group], **kwargs)
         if first_goals is not None:
             first_goals += [np.asarray(m.goals[0], np.float64) for m in motions]
-        first, second = ("joints", "unrefined_joints") if refined_first else ("unrefined_joints", "joints")
-        if other_root is None:
-            first = "joints"  # generated with the default root
-        out += [np.asarray(getattr(m, first), np.float64)[:c["frames"]] for m, c in zip(motions, group)]
+        # `joints` has the root generate was asked for; when that is not the default, the default is the other
+        main, twin = (("joints", "unrefined_joints") if kwargs["refine"] == refined_first
+                      else ("unrefined_joints", "joints"))
+        out += [np.asarray(getattr(m, main), np.float64)[:c["frames"]] for m, c in zip(motions, group)]
         if other_root is not None:
-            other_root += [np.asarray(getattr(m, second), np.float64)[:c["frames"]] for m, c in zip(motions, group)]
+            other_root += [np.asarray(getattr(m, twin), np.float64)[:c["frames"]] for m, c in zip(motions, group)]
         bar.update(len(group))
     bar.close()
     return out
@@ -263,13 +263,13 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
         sampled.append(generate_cases(models, ds, run, config.generate, progress, other_root=other[-1],
                                       first_goals=head_goals if k == 0 else None))
     add_row(SCEMOS, sampled)
+    steer = float(config.generate.get("steer", 0.0))
     if bool(ev.get("without_refiner", True)) and models.refiner is not None:
         # The same samples with the other root: what the refiner changes, and nothing else.
         from scemos_jax.generate.api import default_refine
 
-        refined = default_refine(float(config.generate.get("steer", 0.0)))
-        add_row("SceMoS without refiner" if refined else "SceMoS with refiner", other)
-    if float(config.generate.get("steer", 0.0)) > 0 and bool(ev.get("unsteered", True)):
+        add_row("SceMoS without refiner" if default_refine(steer) else "SceMoS with refiner", other)
+    if steer > 0 and bool(ev.get("unsteered", True)):
         # The same cases and seeds with the planner alone choosing every token (steer 0).
         plain = config.generate.copy_and_resolve_references()
         plain.steer = 0.0

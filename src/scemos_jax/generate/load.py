@@ -154,7 +154,7 @@ def workdir_code_motion(tokenizer_dir: pathlib.Path, which: str, stats: NormStat
     codes, root = [], []
     for s in store.meta["sequences"]:
         if s["split"] == "train":  # only the root channels (3 of 263) are read off the memory map
-            codes.append(np.asarray(store.codes[s["token_offset"]:s["token_offset"] + s["num_tokens"]]))
+            codes.append(store.sequence_codes(s["id"]))
             root.append(np.asarray(store.recon[s["frame_offset"]:s["frame_offset"] + fpt * s["num_tokens"], :3]))
     if not codes:
         return None

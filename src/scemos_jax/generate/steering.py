@@ -25,7 +25,7 @@ import numpy as np
 
 from scemos_jax.motion.layout import ROOT_PLANAR_VEL, ROOT_YAW_VEL
 from scemos_jax.motion.origin import MotionOrigin
-from scemos_jax.motion.trajectory import body_from_world, decode_host
+from scemos_jax.motion.trajectory import body_from_world, decode_host, world_from_body
 
 DEFAULT_STRENGTH = 5.0  # chosen on the validation rooms (BENCHMARKS.md, "Goal steering")
 SPEED = 1.0  # m/s: the time-to-goal estimate's walking speed
@@ -67,10 +67,9 @@ def logit_bias(pose: np.ndarray, goal: np.ndarray, table: np.ndarray, strength: 
     in token durations; END and every code of a motion within NEAR of its goal get 0."""
     pose, goal, table = (np.asarray(a, np.float64) for a in (pose, goal, table))
     b, k = len(pose), len(table)
-    c, s = np.cos(pose[:, 2:3]), np.sin(pose[:, 2:3])
-    left, forward, turn = table[:, 0][None], table[:, 1][None], table[:, 2][None]
-    after = np.stack([pose[:, :1] + left * c + forward * s, pose[:, 1:2] - left * s + forward * c,
-                      pose[:, 2:3] + turn], axis=-1).reshape(b * k, 3)  # motion.trajectory's body-to-world
+    poses = np.repeat(pose, k, axis=0)  # row i·K + j: motion i after code j
+    after = np.concatenate([world_from_body(poses, np.tile(table[:, :2], (b, 1))),
+                            poses[:, 2:] + np.tile(table[:, 2:], (b, 1))], axis=1)
     saved = time_to_goal(pose, goal)[:, None] - time_to_goal(after, np.repeat(goal, k, axis=0)).reshape(b, k)
     near = np.hypot(*body_from_world(pose, goal).T) <= NEAR
     bias = np.where(near[:, None], 0.0, float(strength) * saved / float(token_seconds))
