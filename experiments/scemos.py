@@ -91,6 +91,8 @@ def get_config(arg=None):
     # the planner was given; 0 is the planner alone. Only for a planner with a goal input.
     # (read off the variant's planner: overriding model.goal_input=false needs --config.generate.steer=0 too)
     c.generate.steer = 5.0 if bool(c.planner.model.get("goal_input", False)) else 0.0
+    c.generate.approach = True  # steer a seat or bed goal to the floor beside it (generate/steering.py)
+    c.generate.project = True  # move each frame's body out of the solids it is in (generate/projection.py)
 
     c.evaluate = ml_collections.ConfigDict()
     c.evaluate.max_cases = 64  # manifest cases from the test split: every target case first, then in-place ones

@@ -344,3 +344,16 @@ def test_evaluation_keeps_the_unrefined_samples_for_the_without_refiner_row(mode
                      refine=False)
     np.testing.assert_allclose(unrefined[0], raw.joints[:FRAMES], atol=1e-6)
     assert not np.allclose(refined, unrefined[0], atol=1e-3)  # the refiner did move the root
+
+
+def test_the_scene_projection_only_adds_its_offsets_to_the_same_motion(models):
+    # a floor slab whose top is 0.15 m up: every body the model puts near y = 0 has its feet in it
+    sunk = trimesh.creation.box((8.0, 0.4, 8.0), trimesh.transformations.translation_matrix((4.0, -0.05, 4.0)))
+    [plain] = run(models, [sunk], project=False)
+    [moved] = run(models, [sunk], project=True)
+    np.testing.assert_array_equal(plain.tokens, moved.tokens)  # a step after sampling: the same tokens
+    assert not plain.shift.any() and moved.shift.shape == (FRAMES, 3)
+    assert moved.shift[:, 1].mean() > 0.05  # lifted out of the slab
+    np.testing.assert_allclose(moved.joints - moved.shift[:, None], plain.joints, atol=1e-5)
+    np.testing.assert_allclose(moved.unrefined_joints - moved.unrefined_shift[:, None], plain.unrefined_joints,
+                               atol=1e-5)

@@ -10,7 +10,7 @@ from scemos_jax.body.capsules import capsule_points
 from scemos_jax.dataset import SceneMesh
 from scemos_jax.evaluate import metrics
 from scemos_jax.evaluate.interaction import interaction_frames, object_mesh, rectangle_distance
-from scemos_jax.evaluate.scene_sdf import VoxelSDF, signed_distance
+from scemos_jax.scene.sdf import VoxelSDF, signed_distance
 
 BOX_LO, BOX_HI = (0.2, 0.0, 0.2), (1.4, 0.5, 1.4)  # a 0.5 m high block on a 1.6 m square floor
 VOXEL = 0.02

@@ -56,6 +56,37 @@ def test_the_bias_favours_codes_that_bring_the_body_nearer():
     assert turned[0] == turned.max()  # yaw pi/2 faces +x, where the goal is
 
 
+def _map_with_block(height: float, x0: float, x1: float, z0: float, z1: float, grid: int = 40, radius: float = 1.0):
+    """A yaw-0 map around a goal at the origin: floor, and one block of `height` over x in [x0, x1],
+    z in [z0, z1] (columns run along +x, rows along +z)."""
+    from scemos_jax.scene.heightmap import cell_offsets
+
+    off = cell_offsets(grid, radius)
+    z, x = np.meshgrid(off, off, indexing="ij")
+    block = (x >= x0) & (x <= x1) & (z >= z0) & (z <= z1)
+    return np.where(block, height, 0.0)[None].astype(np.float32), off
+
+
+def test_a_seat_goal_is_approached_from_the_floor_beside_it_and_a_step_goal_directly():
+    goal = np.array([[2.0, 3.0]])
+    # a seat 0.45 m high whose front edge is 0.2 m in +z of the goal, its back 0.9 m behind it
+    seat, off = _map_with_block(0.45, -1.0, 1.0, -0.9, 0.2)
+    point = steering.approach_point(goal, seat, off)[0]
+    np.testing.assert_allclose(point[0], 2.0, atol=0.03)  # straight in front of the goal
+    assert 3.0 + 0.2 + steering.CLEARANCE - 0.03 <= point[1] <= 3.0 + 0.2 + steering.CLEARANCE + 0.08
+    step, off = _map_with_block(0.2, -1.0, 1.0, -0.9, 0.2)  # a platform: walked onto
+    np.testing.assert_array_equal(steering.approach_point(goal, step, off), goal)
+    full, off = _map_with_block(0.45, -1.0, 1.0, -1.0, 1.0)  # no floor in view: the goal itself
+    np.testing.assert_array_equal(steering.approach_point(goal, full, off), goal)
+
+
+def test_no_bias_near_the_goal_even_while_steering_toward_its_approach_point():
+    pose = np.array([[0.0, 0.0, 0.0]])
+    far_point = np.array([[0.0, 3.0]])
+    assert steering.logit_bias(pose, far_point, TABLE, 1.0, 0.4).any()
+    assert not steering.logit_bias(pose, far_point, TABLE, 1.0, 0.4, also_near=np.array([[0.1, 0.1]])).any()
+
+
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
     w = gw.write_tiny_workdir(tmp_path_factory.mktemp("steer") / "W", planner_overrides=gw.GOAL_PLANNER)

@@ -287,7 +287,7 @@ def on_target(joints: Motions, specs: Sequence[Optional[dict]]) -> tuple[Optiona
 def colliding_frames(joints: np.ndarray, sdf, depth: Optional[np.ndarray] = None) -> np.ndarray:
     """(T,) bool: frames of one motion whose capsule body is more than 5 cm inside a solid (a wall,
     furniture, the floor) or whose pelvis is outside the room (no solid under it, `sdf.outside`).
-    sdf: a scene_sdf.VoxelSDF; depth: the motion's per-frame penetration (m) when already known."""
+    sdf: a scene.sdf.VoxelSDF; depth: the motion's per-frame penetration (m) when already known."""
     from scemos_jax.body.capsules import penetration_depth
 
     j = np.asarray(joints, np.float64)

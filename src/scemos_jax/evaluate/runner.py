@@ -41,6 +41,7 @@ TABLE1_METRICS = ("fid", "diversity", "pfc", "foot_skate", "contact", "goal_reac
 SCEMOS, SHUFFLED, TEACHER = "SceMoS", "SceMoS, BEV shuffled", "teacher-forced GT tokens"
 ORACLE = "SceMoS, oracle goal"
 UNSTEERED = "SceMoS, no steering"
+UNPROJECTED = "SceMoS, no scene projection"
 
 
 class SceneCache:
@@ -59,7 +60,7 @@ class SceneCache:
         return self._inputs[case["id"]]
 
     def sdf(self, scene_id: str):
-        from scemos_jax.evaluate.scene_sdf import VoxelSDF
+        from scemos_jax.scene.sdf import VoxelSDF
 
         if scene_id not in self._sdf:
             self._sdf[scene_id] = VoxelSDF(self.ds.scene(scene_id).raw, voxel=self.voxel)
@@ -104,7 +105,7 @@ def teacher_cases(ds, cases: list, store, fps: float, frames_per_token: int) -> 
 
 def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=None,
                    other_root: list | None = None, teacher: list | None = None, goals: list | None = None,
-                   first_goals: list | None = None) -> list[np.ndarray]:
+                   first_goals: list | None = None, unprojected: list | None = None) -> list[np.ndarray]:
     """Generated world joints (T, 22, 3) per case, in batches of gen_cfg.batch; a batch's sampling
     seed is the seed of its first case, its frame budget the longest case's. The root is what
     `generate` gives by default (the refiner's without goal steering, the decoded one with it:
@@ -112,7 +113,8 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
     (the SceMoS row's "without refiner" / "with refiner" twin); `teacher`,
     per case the tokens to decode instead of the planner's samples (teacher_cases); `goals`, per
     case the world (x, z) goal of a goal-input planner (the oracle row); `first_goals`, when a list,
-    receives the world (x, z) goal each motion was given at its first capture."""
+    receives the world (x, z) goal each motion was given at its first capture; `unprojected`, when
+    a list, receives the motions before the scene projection (joints - shift)."""
     from scemos_jax.generate import Ablations, generate
     from scemos_jax.generate.api import default_refine
 
@@ -129,6 +131,7 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
                       cfg_scale=float(gen_cfg.cfg_scale), temperature=float(gen_cfg.temperature),
                       top_k=int(gen_cfg.top_k), greedy=bool(gen_cfg.greedy),
                       bev_every=int(gen_cfg.bev_every) or None, steer=steer,
+                      approach=bool(gen_cfg.get("approach", True)), project=bool(gen_cfg.get("project", True)),
                       refine=True if other_root is not None else refined_first)
         ablations = {}
         if bev_scenes is not None:
@@ -147,6 +150,10 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
         main, twin = (("joints", "unrefined_joints") if kwargs["refine"] == refined_first
                       else ("unrefined_joints", "joints"))
         out += [np.asarray(getattr(m, main), np.float64)[:c["frames"]] for m, c in zip(motions, group)]
+        if unprojected is not None:
+            shift = "shift" if main == "joints" else "unrefined_shift"
+            unprojected += [(np.asarray(getattr(m, main), np.float64) - np.asarray(getattr(m, shift), np.float64)[:, None])
+                            [:c["frames"]] for m, c in zip(motions, group)]
         if other_root is not None:
             other_root += [np.asarray(getattr(m, twin), np.float64)[:c["frames"]] for m, c in zip(motions, group)]
         bar.update(len(group))
@@ -257,12 +264,15 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
     text_emb = embedder.embed_texts([c["instructions"][0] for c in cases], models.text_encoder)
     add_row("ground truth", [gt], self_reference=True)
     goal_input = bool(models.planner.goal_input)
-    sampled, other, head_goals = [], [], [] if goal_input else None
+    sampled, other, raw, head_goals = [], [], [], [] if goal_input else None
     for k, run in enumerate(runs):
         other.append([])
+        raw.append([])
         sampled.append(generate_cases(models, ds, run, config.generate, progress, other_root=other[-1],
-                                      first_goals=head_goals if k == 0 else None))
+                                      first_goals=head_goals if k == 0 else None, unprojected=raw[-1]))
     add_row(SCEMOS, sampled)
+    if bool(config.generate.get("project", True)):  # the same samples before the scene projection
+        add_row(UNPROJECTED, raw)
     steer = float(config.generate.get("steer", 0.0))
     if bool(ev.get("without_refiner", True)) and models.refiner is not None:
         # The same samples with the other root: what the refiner changes, and nothing else.
@@ -300,7 +310,8 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
                      f"{counts['target']} navigation / at-target cases")
     strata = [c["stratum"] for c in cases]
     paired = {f"{a} − {b}": case_scores.paired(per_case[a], per_case[b], strata, int(ev.seed))
-              for a, b in ((SCEMOS, SHUFFLED), (ORACLE, SCEMOS), (SCEMOS, UNSTEERED)) if a in per_case and b in per_case}
+              for a, b in ((SCEMOS, SHUFFLED), (ORACLE, SCEMOS), (SCEMOS, UNSTEERED), (SCEMOS, UNPROJECTED))
+              if a in per_case and b in per_case}
     goal_head = {}
     if goal_input:  # the first capture's estimate is made before any token is sampled: the same every seed
         chance = goal_chance(source.goal_mean(notes), cases)

@@ -9,7 +9,8 @@ Scenes are dataset `Scene`s, trimeshes or mesh paths. Each motion gets a list of
 instructions (all motions in one call the same number). Starts default to a free spot of each
 scene and the heading towards its free area. The loop is `loop.RecursiveLoop`; afterwards the
 refiner's root velocities replace the decoded ones (unless goal steering chose the root:
-`default_refine`) and the features become world joints.
+`default_refine`), the features become world joints, and the scene projection moves each frame's
+body out of the solids it is in (`projection.py`; `project=False` leaves it).
 """
 
 from __future__ import annotations
@@ -23,11 +24,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from scemos_jax.errors import ScemosError
+from scemos_jax.generate import projection
 from scemos_jax.generate.goals import check_targets
 from scemos_jax.generate.loop import Forcing, RecursiveLoop, Request, Sensors, static_key
 from scemos_jax.generate.sampling import Sampling
 from scemos_jax.generate.sensing import BatchHeightMaps, BevRenderers
 from scemos_jax.generate.start import free_start
+from scemos_jax.scene.mesh_io import load_mesh
 from scemos_jax.motion import MotionOrigin, joints_from_features, with_trajectory
 
 SCENE_SOURCES = ("generated", "ground_truth")  # where each token's height map is read
@@ -42,7 +45,10 @@ class GeneratedMotion:
     token, sampled at map_poses (n, 3) (x, z, yaw); spans: (start, end) frames of each text;
     start: (x, z) metres, yaw radians; timing: seconds (shared by the batch it was made in);
     goals: (c, 2) world (x, z) metres of the goal a goal-input planner was given at each of its c
-    BEV captures, goal_frames: (c,) the model frame each capture began at (both empty otherwise)."""
+    BEV captures, goal_frames: (c,) the model frame each capture began at (both empty otherwise);
+    shift / unrefined_shift: (T, 3) metres the scene projection added to every joint of `joints` /
+    `unrefined_joints` (generate/projection.py; zeros without it): `features` are those of
+    `joints - shift[:, None]`."""
 
     joints: np.ndarray
     fps: float
@@ -60,6 +66,8 @@ class GeneratedMotion:
     yaw: float
     goals: np.ndarray
     goal_frames: np.ndarray
+    shift: np.ndarray
+    unrefined_shift: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,7 +186,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
              frames: int = 80, cfg_scale: float | None = None, seed: int = 0, temperature: float | None = None,
              top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
              stop_at_end: bool = True, refine: bool | None = None, goal_targets: Any = None, steer: float | None = None,
-             progress: bool = False, ablations: Ablations | None = None) -> list[GeneratedMotion]:
+             approach: bool = True, project: bool = True, progress: bool = False, ablations: Ablations | None = None) -> list[GeneratedMotion]:
     """Generate one motion per scene (B = len(scenes)) in one batched loop.
 
     texts: a string, a list of B strings, or B lists of chained instructions. starts: (B, 2) world
@@ -191,7 +199,9 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     capture in the body frame of the pose there instead of its goal head's estimate (the "SceMoS,
     oracle goal" row of the evaluation; generate/goals.py). steer: goal steering's strength
     (generate/steering.py; 0 is the planner alone; None: steering.DEFAULT_STRENGTH where the planner
-    has a goal input and the models carry the code motion table, else 0). ablations: the
+    has a goal input and the models carry the code motion table, else 0); approach: steer a goal on
+    a seat or bed toward the floor beside it first (steering.approach_point). project: the scene
+    projection moves each frame's body out of the solids it is in (generate/projection.py). ablations: the
     evaluation's and the benchmarks' switches (`Ablations`).
     """
     ab = ablations or Ablations()
@@ -258,7 +268,8 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     loop = get_loop(models, sampling, b, bev_every, ab.no_cache, ab.no_stream)
     try:
         request = Request(texts=encoded, starts=start_xz, yaws=start_yaw, n_tokens=n_tokens, seed=seed,
-                          sampling=sampling, stop_at_end=stop_at_end, goal_targets=targets, steer=float(steer))
+                          sampling=sampling, stop_at_end=stop_at_end, goal_targets=targets, steer=float(steer),
+                          approach=bool(approach))
         sensors = Sensors(heights=heights, encode_bev=encode_bev,
                           render_bev=lambda i, xz, yaw: renderers.render(bev_of[i], xz, yaw, seed=BEV_SEED))
         forcing = Forcing(map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),
@@ -278,13 +289,20 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
         if len(refined[i]) == 0:
             raise ScemosError(f"motion {i} ({scene_id_of(scenes[i])}) ended before its first token")
         origin = MotionOrigin(x=np.float64(start_xz[i, 0]), z=np.float64(start_xz[i, 1]), yaw=np.float64(start_yaw[i]))
-        joints = joints_from_features(refined[i], origin, models.fps)
-        raw = joints_from_features(unrefined[i], origin, models.fps)
+        joints = np.asarray(joints_from_features(refined[i], origin, models.fps), np.float64)
+        raw = np.asarray(joints_from_features(unrefined[i], origin, models.fps), np.float64)
+        shift, raw_shift = np.zeros((len(joints), 3)), np.zeros((len(raw), 3))
+        if project:
+            field = projection.scene_field(load_mesh(scenes[i]))
+            shift = projection.root_offsets(joints, field)
+            raw_shift = shift if refined is unrefined else projection.root_offsets(raw, field)
         out.append(GeneratedMotion(
-            joints=np.asarray(joints, np.float32), fps=float(models.fps), scene_id=scene_id_of(scenes[i]),
-            texts=list(instr[i]), seed=int(seed), timing=timing, unrefined_joints=np.asarray(raw, np.float32),
+            joints=np.asarray(joints + shift[:, None], np.float32), fps=float(models.fps), scene_id=scene_id_of(scenes[i]),
+            texts=list(instr[i]), seed=int(seed), timing=timing,
+            unrefined_joints=np.asarray(raw + raw_shift[:, None], np.float32),
             features=np.asarray(refined[i], np.float32), tokens=result.tokens[i], heightmaps=result.maps[i],
             map_poses=result.map_poses[i], spans=result.spans[i], start=start_xz[i].copy(), yaw=float(start_yaw[i]),
-            goals=result.goals[i], goal_frames=result.goal_tokens[i] * fpt))
+            goals=result.goals[i], goal_frames=result.goal_tokens[i] * fpt,
+            shift=shift.astype(np.float32), unrefined_shift=raw_shift.astype(np.float32)))
     timing["total_s"] = time.perf_counter() - t_all
     return out

@@ -94,6 +94,7 @@ class Request:
     stop_at_end: bool = True
     goal_targets: np.ndarray | None = None
     steer: float = 0.0
+    approach: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,7 +133,8 @@ class _Progress:
     goals: list
     goal_tokens: list
     step_index: int = 0
-    goal_world: np.ndarray | None = None  # (B, 2) the latest capture's goal (steering's target)
+    goal_world: np.ndarray | None = None  # (B, 2) the latest capture's goal
+    steer_world: np.ndarray | None = None  # (B, 2) where steering leads: the goal or its approach point
 
 
 def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -315,6 +317,11 @@ class RecursiveLoop:
                         np.asarray(self._locate(self.planner_params, text, text_mask, bev))[:, :2])
             goal, world = goals.capture_goal(st.pose, targets, estimate)
             st.goal_world = world if st.goal_world is None else np.where(done[:, None], st.goal_world, world)
+            toward = world
+            if request.steer and request.approach and sensors.heights is not None:
+                maps = sensors.heights.sample(world, np.zeros(self.batch))
+                toward = steering.approach_point(world, maps, sensors.heights.offsets)
+            st.steer_world = toward if st.steer_world is None else np.where(done[:, None], st.steer_world, toward)
             for i in np.flatnonzero(~done):
                 st.goals[i].append(world[i])
                 st.goal_tokens[i].append(int(st.used[i]))
@@ -345,7 +352,8 @@ class RecursiveLoop:
             forced, use_forced = np.asarray(forcing.tokens)[np.arange(b), row].astype(np.int32), np.ones(b, bool)
         else:
             forced, use_forced = np.zeros(b, np.int32), np.zeros(b, bool)
-        bias = (steering.logit_bias(st.pose, st.goal_world, self.m.code_motion, request.steer, self.fpt / self.m.fps)
+        bias = (steering.logit_bias(st.pose, steering.lead(st.pose, st.goal_world, st.steer_world), self.m.code_motion,
+                                    request.steer, self.fpt / self.m.fps, also_near=st.goal_world)
                 if request.steer else np.zeros(logits.shape, np.float32))
         token, emit = self._sample(logits, bias, active, allow_end, forced, use_forced, key, np.int32(st.step_index),
                                    jnp.float32(request.sampling.temperature))

@@ -69,6 +69,11 @@ class BatchHeightMaps:
                   (z >= lo[:, 1, None, None]) & (z <= hi[:, 1, None, None]))
         return np.where(inside, maps, np.float32(0.0)).astype(np.float32)
 
+    @property
+    def offsets(self) -> np.ndarray:
+        """(g,) cell-centre offsets of the maps, metres (heightmap.cell_offsets)."""
+        return self.sampler.offsets
+
     def close(self) -> None:
         self.sampler.close()
 

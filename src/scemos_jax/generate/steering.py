@@ -16,6 +16,13 @@ does to the root:
   per token duration, times `strength`. Within NEAR metres of the goal the bias is zero, so the
   planner alone chooses how to stop, sit or lie there.
 
+- `approach_point` / `lead`: a goal on a seat or a bed (the surface under it higher than STEP) is
+  approached from the floor beside it: steering leads to the nearest floor cell with CLEARANCE
+  around it, then, once the body is about as near the goal as that point is, to the goal itself.
+  Led straight at a seated end position, bodies walked onto the seat and the decoder, reading the
+  seat under the root, stood them on it (validation rooms: 4 of 22 navigation sit cases seated by
+  the strict rule; led to the floor beside it first, 11 of 22; BENCHMARKS.md, "Approach point").
+
 strength 0 is the planner alone. The goal is the world (x, z) the loop gave at the latest capture.
 """
 
@@ -31,6 +38,10 @@ DEFAULT_STRENGTH = 5.0  # chosen on the validation rooms (BENCHMARKS.md, "Goal s
 SPEED = 1.0  # m/s: the time-to-goal estimate's walking speed
 TURN_RATE = 1.5  # rad/s: its turning speed
 NEAR = 0.3  # m: no bias this close to the goal
+STEP = 0.3  # m: a surface under the goal higher than this is sat or lain on from beside it, not walked onto
+FLOOR = 0.05  # m: a map cell this low is floor
+SWITCH = 0.3  # m: from this much farther than its approach point, steer at the goal itself
+CLEARANCE = 0.2  # m: floor free of anything higher this far around a standing point (the body's radius)
 
 
 def code_motion(codes: np.ndarray, root: np.ndarray, fps: float, codebook_size: int) -> np.ndarray:
@@ -53,6 +64,42 @@ def code_motion(codes: np.ndarray, root: np.ndarray, fps: float, codebook_size: 
     return (sums / np.maximum(counts, 1.0)[:, None]).astype(np.float32)
 
 
+def approach_point(goal: np.ndarray, maps: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(B, 2) world (x, z) to steer toward for goals (B, 2): the goal itself where the surface under
+    it is floor or a step (<= STEP), else the nearest floor cell of its height map with CLEARANCE
+    of floor around it (where the body stands to sit or lie down on what is at the goal; the goal
+    where the map has none). maps: (B, g, g) height maps centred on the goals at yaw 0 (rows along
+    +z, columns along +x: heightmap.body_frame_points), offsets: their cell offsets (g,) m."""
+    import scipy.ndimage
+
+    goal, maps, offsets = np.asarray(goal, np.float64), np.asarray(maps), np.asarray(offsets, np.float64)
+    g = len(offsets)
+    cell = float(offsets[1] - offsets[0]) if g > 1 else 1.0
+    r = int(np.ceil(CLEARANCE / cell))
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    disk = np.hypot(yy, xx) * cell <= CLEARANCE
+    dz, dx = np.meshgrid(offsets, offsets, indexing="ij")  # row i: forward (+z at yaw 0), column j: left (+x)
+    out = goal.copy()
+    centre = g // 2
+    for b in range(len(goal)):
+        if maps[b, centre - 1:centre + 1, centre - 1:centre + 1].max() <= STEP:
+            continue
+        free = scipy.ndimage.binary_erosion(maps[b] <= FLOOR, structure=disk, border_value=1)
+        if free.any():
+            d = np.where(free, np.hypot(dx, dz), np.inf)
+            i, j = np.unravel_index(np.argmin(d), d.shape)
+            out[b] = goal[b] + np.array([dx[i, j], dz[i, j]])
+    return out
+
+
+def lead(pose: np.ndarray, goal: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """(B, 2) what to steer toward from poses (B, 3): the approach point (B, 2) while the body is
+    farther from the goal (B, 2) than the point is (plus SWITCH), then the goal itself."""
+    goal, point = np.asarray(goal, np.float64), np.asarray(point, np.float64)
+    body = np.hypot(*(np.asarray(pose, np.float64)[:, :2] - goal).T)
+    return np.where((body <= np.hypot(*(point - goal).T) + SWITCH)[:, None], goal, point)
+
+
 def time_to_goal(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """(B,) seconds estimated from poses (B, 3) (x, z, yaw) to world goals (B, 2)."""
     left, forward = body_from_world(pose, goal).T
@@ -62,7 +109,7 @@ def time_to_goal(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
 
 
 def logit_bias(pose: np.ndarray, goal: np.ndarray, table: np.ndarray, strength: float,
-               token_seconds: float) -> np.ndarray:
+               token_seconds: float, also_near: np.ndarray | None = None) -> np.ndarray:
     """(B, K+1) float32: strength x the time each code saves toward `goal` (B, 2) from `pose` (B, 3),
     in token durations; END and every code of a motion within NEAR of its goal get 0."""
     pose, goal, table = (np.asarray(a, np.float64) for a in (pose, goal, table))
@@ -72,5 +119,7 @@ def logit_bias(pose: np.ndarray, goal: np.ndarray, table: np.ndarray, strength: 
                             poses[:, 2:] + np.tile(table[:, 2:], (b, 1))], axis=1)
     saved = time_to_goal(pose, goal)[:, None] - time_to_goal(after, np.repeat(goal, k, axis=0)).reshape(b, k)
     near = np.hypot(*body_from_world(pose, goal).T) <= NEAR
+    if also_near is not None:
+        near |= np.hypot(*body_from_world(pose, np.asarray(also_near, np.float64)).T) <= NEAR
     bias = np.where(near[:, None], 0.0, float(strength) * saved / float(token_seconds))
     return np.concatenate([bias, np.zeros((b, 1))], axis=1).astype(np.float32)

@@ -1,4 +1,5 @@
-"""A signed distance field of a whole scene on a voxel occupancy grid (the penetration metric).
+"""A signed distance field of a whole scene on a voxel occupancy grid (the penetration metric, and
+the scene projection of generated motion at a coarser voxel).
 
 Occupancy: voxel centres on a regular grid of `voxel` metres over the scene's footprint (plus a
 margin) and heights y ∈ [y_min, y_max]; a centre is solid by the crossing-count inside test of

@@ -1,0 +1,83 @@
+"""The scene projection (generate/projection.py): per-frame root offsets that take the capsule body
+out of the solids it is in, checked against the evaluation's 2 cm field on a floor with one box."""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+import trimesh  # noqa: E402
+from conftest import REST_POSE  # noqa: E402
+
+from scemos_jax.body.capsules import capsule_points, penetration_depth  # noqa: E402
+from scemos_jax.generate import projection  # noqa: E402
+from scemos_jax.scene.sdf import VoxelSDF  # noqa: E402
+
+BOX = (2.0, 2.0, 0.5, 0.5)  # centre x, z, half-size, height: x and z in [1.5, 2.5], top at 0.5
+
+
+def floor(size: float, boxes=()) -> trimesh.Trimesh:
+    """A floor slab [0, size]² 0.3 m thick under y = 0 (as the procedural rooms have) plus boxes
+    (centre x, z, half-size, height)."""
+    parts = [trimesh.creation.box((size, 0.3, size), trimesh.transformations.translation_matrix((size / 2, -0.15, size / 2)))]
+    for cx, cz, half, h in boxes:
+        parts.append(trimesh.creation.box((2 * half, h, 2 * half), trimesh.transformations.translation_matrix((cx, h / 2, cz))))
+    return trimesh.util.concatenate(parts)
+
+
+@pytest.fixture(scope="module")
+def room():
+    mesh = floor(size=4.0, boxes=[BOX])
+    return projection.scene_field(mesh), VoxelSDF(mesh, voxel=0.02)
+
+
+def _body(x, z, lowest_y, frames=1):
+    """REST_POSE (x, z) at its pelvis, its lowest capsule surface point at lowest_y, repeated."""
+    pts, radii = capsule_points(REST_POSE)
+    drop = (pts[:, 1] - radii).min()
+    one = REST_POSE + np.array([x - REST_POSE[0, 0], lowest_y - drop, z - REST_POSE[0, 2]])
+    return np.repeat(one[None], frames, axis=0)
+
+
+def test_a_body_sunk_into_the_floor_is_lifted_out_of_it(room):
+    field, metric = room
+    body = _body(0.8, 0.8, -0.10, frames=5)
+    shift = projection.root_offsets(body, field)
+    assert penetration_depth(body, metric).min() > 0.09
+    assert penetration_depth(body + shift[:, None], metric).max() < 0.03
+    np.testing.assert_allclose(shift[:, 1], 0.10, atol=0.03)  # straight up, by the depth
+    assert np.abs(shift[:, [0, 2]]).max() < 0.02
+
+
+def test_a_body_clear_of_the_scene_is_not_moved(room):
+    field, _ = room
+    np.testing.assert_array_equal(projection.root_offsets(_body(0.8, 0.8, 0.01, frames=3), field), 0.0)
+
+
+def test_legs_in_the_side_of_a_box_are_pushed_out_sideways_not_lifted_onto_it(room):
+    field, metric = room
+    body = _body(1.5, 0.8 + 1.2, 0.0)  # pelvis over the box's x = 1.5 face, legs 0.1 m inside it
+    shift = projection.root_offsets(body, field)
+    assert penetration_depth(body, metric).max() > 0.05
+    assert penetration_depth(body + shift[:, None], metric).max() < 0.03
+    assert shift[0, 0] < -0.05 and abs(shift[0, 1]) < 0.03  # out through the face it is nearest
+
+
+def test_offsets_are_capped_and_smooth_over_time(room, monkeypatch):
+    field, _ = room
+    monkeypatch.setattr(projection, "MAX_SHIFT", 0.1)
+    body = np.concatenate([_body(0.8, 0.8, 0.0, 10), _body(0.8, 0.8, -0.2, 1), _body(0.8, 0.8, 0.0, 10)])
+    shift = projection.root_offsets(body, field)
+    assert np.linalg.norm(shift, axis=1).max() <= 0.1 + 1e-9
+    assert shift[10, 1] == pytest.approx(0.1, abs=1e-6)  # deeper than the cap: only the cap
+    assert 0 < shift[9, 1] < shift[10, 1]  # its neighbours ease in and out
+
+
+def test_the_field_is_built_once_per_mesh_content():
+    a, b = floor(size=3.0, boxes=[BOX]), floor(size=3.0, boxes=[BOX])
+    assert projection.scene_field(a) is projection.scene_field(b)
+    assert projection.scene_field(floor(size=3.5)) is not projection.scene_field(a)
