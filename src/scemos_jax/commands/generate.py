@@ -59,6 +59,9 @@ def add_arguments(parser) -> None:
                         help="goal steering's strength: 0 lets the planner alone choose every token (default: 5 for "
                              "a planner with a goal input whose models carry the code motion table, else 0; "
                              "docs/generation.md)")
+    parser.add_argument("--no-project", action="store_true",
+                        help="keep the decoded body where it is (default: each frame's body is moved out of the "
+                             "solids it is in, by at most 0.3 m; docs/generation.md)")
     parser.add_argument("--no-video", action="store_true", help="skip the MP4")
     parser.add_argument("--strip", action="store_true", help="also a PNG of four frames, first to last")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -158,7 +161,8 @@ def run(args) -> int:
     [motion] = generate(models, [scene], [args.text], None if start is None else [start],
                         None if yaw is None else [yaw], frames=args.frames, cfg_scale=args.cfg_scale, seed=args.seed,
                         temperature=args.temperature, top_k=args.top_k, bev_every=args.bev_every,
-                        goal_targets=None if goal is None else [goal], steer=args.steer, progress=True)
+                        goal_targets=None if goal is None else [goal], steer=args.steer,
+                        project=not args.no_project, progress=True)
     motion.scene_id = scene_id
     name = f"{scene_id}_seed{args.seed}"
     written = write_outputs(motion, args.out, name, out_fps=args.out_fps, scene=scene, video=not args.no_video,
