@@ -61,7 +61,7 @@ def add_arguments(parser) -> None:
                              "docs/generation.md)")
     parser.add_argument("--no-project", action="store_true",
                         help="keep the decoded body where it is (default: each frame's body is moved out of the "
-                             "solids it is in, by at most 0.3 m; docs/generation.md)")
+                             "solids it is in, by at most 0.5 m; docs/generation.md)")
     parser.add_argument("--no-video", action="store_true", help="skip the MP4")
     parser.add_argument("--strip", action="store_true", help="also a PNG of four frames, first to last")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")

@@ -8,13 +8,13 @@ the whole body of each frame by a small offset, the pose untouched:
 1. the body is the capsule body of `body.capsules` (21 capsules, 5 samples each), the scene a
    signed distance field (`scene.sdf.VoxelSDF`, VOXEL metres: coarser than the evaluation's
    2 cm grid, so the projection is not fitted to the metric's own field);
-2. each of ITERATIONS steps moves every frame by the mean over its penetrating samples of
+2. each of ITERATIONS (25) steps moves every frame by the mean over its penetrating samples of
    (depth × the field's outward gradient there); the offset is capped at MAX_SHIFT;
 3. between ROUNDS of steps the offsets are smoothed over time (a Gaussian of SMOOTH_FRAMES) so
    that the body does not jitter; the last round is not smoothed, so what it resolves stays.
 
 Offsets do not accumulate along the motion (each frame has its own), so the path keeps its
-course: a body that walks through a table is pushed out by at most MAX_SHIFT, not rerouted.
+course: a body that walks through a table is pushed out by at most MAX_SHIFT (0.5 m), not rerouted.
 Offsets are per frame (T, 3) metres, added to every joint.
 """
 
@@ -30,9 +30,9 @@ from scemos_jax.body.capsules import capsule_points
 
 VOXEL = 0.04  # m: the projection's field
 Y_RANGE = (-0.3 - VOXEL / 2, 2.4)  # voxel centres at ±VOXEL/2 about y = 0, so the floor's surface reads y = 0
-ITERATIONS = 10
+ITERATIONS = 25
 ROUNDS = 3
-MAX_SHIFT = 0.3  # m
+MAX_SHIFT = 0.5  # m (validation rooms: 0.3 m and 10 steps left 0.054 of frames colliding; 0.5 m and 25 steps 0.035)
 SMOOTH_FRAMES = 2.0  # Gaussian sigma, frames
 _CACHE_SIZE = 32
 
