@@ -76,7 +76,7 @@ def test_loop_returns_finite_joints_of_the_right_length(motions, models):
         assert m.spans == [(0, FRAMES // 2), (FRAMES // 2, FRAMES)]  # two chained instructions share the budget
         assert (m.tokens >= 0).all() and (m.tokens < models.codebook_size).all()
     np.testing.assert_allclose(motions[0].joints[0, 0, [0, 2]], STARTS[0], atol=1e-5)
-    for key in ("token_loop_s", "heightmap_s", "bev_render_s", "bev_encode_s", "refiner_s", "total_s"):
+    for key in ("token_loop_s", "heightmap_s", "bev_render_s", "bev_encode_s", "refiner_s", "projection_s", "total_s"):
         assert motions[0].timing[key] >= 0
 
 

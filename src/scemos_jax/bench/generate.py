@@ -100,7 +100,7 @@ def run(args) -> list[dict]:
         "cfg_scale": float(models.sampling.get("guidance_scale", 1.0)), "device": jax.devices()[0].platform,
         "latency_s": wall, "token_loop_s": timing["token_loop_s"], "heightmap_s": timing["heightmap_s"],
         "bev_render_s": timing["bev_render_s"], "bev_encode_s": timing["bev_encode_s"],
-        "text_s": timing["text_s"], "refiner_s": timing["refiner_s"],
+        "text_s": timing["text_s"], "refiner_s": timing["refiner_s"], "projection_s": timing["projection_s"],
         "no_cache_token_loop_s": timing_nc["token_loop_s"],
         "window_decode_token_loop_s": timing_ns["token_loop_s"],
         "planner_weights_floor_s": floor_s,
