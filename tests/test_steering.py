@@ -80,6 +80,12 @@ def test_a_seat_goal_is_approached_from_the_floor_beside_it_and_a_step_goal_dire
     np.testing.assert_array_equal(steering.approach_point(goal, full, off), goal)
 
 
+def test_steering_leads_to_the_approach_point_until_the_body_is_about_as_near_the_goal():
+    goal, point = np.array([[0.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 0.5], [0.0, 0.5]])
+    poses = np.array([[0.0, 3.0, 0.0], [0.0, 0.7, 0.0]])  # 3 m from the goal; 0.7 m (< 0.5 + SWITCH)
+    np.testing.assert_array_equal(steering.lead(poses, goal, point), [[0.0, 0.5], [0.0, 0.0]])
+
+
 def test_no_bias_near_the_goal_even_while_steering_toward_its_approach_point():
     pose = np.array([[0.0, 0.0, 0.0]])
     far_point = np.array([[0.0, 3.0]])

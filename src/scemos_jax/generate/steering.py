@@ -21,7 +21,8 @@ does to the root:
   around it, then, once the body is about as near the goal as that point is, to the goal itself.
   Led straight at a seated end position, bodies walked onto the seat and the decoder, reading the
   seat under the root, stood them on it (validation rooms: 4 of 22 navigation sit cases seated by
-  the strict rule; led to the floor beside it first, 11 of 22; BENCHMARKS.md, "Approach point").
+  the strict rule; led to the floor beside it first, 11 of 22; on the test rooms no change, 21
+  against 22 of 84; BENCHMARKS.md, "Approach point and scene projection").
 
 strength 0 is the planner alone. The goal is the world (x, z) the loop gave at the latest capture.
 """
@@ -40,7 +41,7 @@ TURN_RATE = 1.5  # rad/s: its turning speed
 NEAR = 0.3  # m: no bias this close to the goal
 STEP = 0.3  # m: a surface under the goal higher than this is sat or lain on from beside it, not walked onto
 FLOOR = 0.05  # m: a map cell this low is floor
-SWITCH = 0.3  # m: from this much farther than its approach point, steer at the goal itself
+SWITCH = 0.3  # m: steer at the goal once the body is no farther from it than its approach point is, plus this
 CLEARANCE = 0.2  # m: floor free of anything higher this far around a standing point (the body's radius)
 
 
@@ -111,7 +112,8 @@ def time_to_goal(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
 def logit_bias(pose: np.ndarray, goal: np.ndarray, table: np.ndarray, strength: float,
                token_seconds: float, also_near: np.ndarray | None = None) -> np.ndarray:
     """(B, K+1) float32: strength x the time each code saves toward `goal` (B, 2) from `pose` (B, 3),
-    in token durations; END and every code of a motion within NEAR of its goal get 0."""
+    in token durations; END and every code of a motion within NEAR of its goal (or of `also_near`
+    (B, 2), the goal proper while steering leads to its approach point) get 0."""
     pose, goal, table = (np.asarray(a, np.float64) for a in (pose, goal, table))
     b, k = len(pose), len(table)
     poses = np.repeat(pose, k, axis=0)  # row i·K + j: motion i after code j
