@@ -117,7 +117,14 @@ def best_run(tmp_path_factory):
 
     mp = pytest.MonkeyPatch()
     mp.setattr(gen, "load_models", load_models)
-    mp.setattr(runner, "generate_cases", lambda models, ds, cases, *a, **k: runner.ground_truth_motions(ds, cases, 10.0))
+    def ground_truth_cases(models, ds, cases, *a, **k):  # generate_cases' contract, without a model's cost
+        out = runner.ground_truth_motions(ds, cases, 10.0)
+        for twin in ("other_root", "unprojected"):  # the lists it fills with the same motions' other versions
+            if k.get(twin) is not None:
+                k[twin] += out
+        return out
+
+    mp.setattr(runner, "generate_cases", ground_truth_cases)
     try:
         ran = run_pipeline(config, w, only=["tokenize", "evaluate"], progress=False, log=lambda _: None)
     finally:
