@@ -284,6 +284,9 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     refined = _refine(models, result.features, n_tokens * fpt) if refine else unrefined
     t_refine = time.perf_counter() - t0
     timing = {**result.timing, "text_s": t_text, "start_s": t_start, "refiner_s": t_refine, "projection_s": 0.0}
+    t0 = time.perf_counter()
+    fields = [projection.scene_field(load_mesh(sc)) for sc in distinct] if project else []  # once per scene
+    timing["projection_s"] += time.perf_counter() - t0  # a scene's first build included
     out = []
     for i in range(b):
         if len(refined[i]) == 0:
@@ -294,10 +297,9 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
         shift, raw_shift = np.zeros((len(joints), 3)), np.zeros((len(raw), 3))
         if project:
             t0 = time.perf_counter()
-            field = projection.scene_field(load_mesh(scenes[i]))
-            shift = projection.root_offsets(joints, field)
-            raw_shift = shift if refined is unrefined else projection.root_offsets(raw, field)
-            timing["projection_s"] += time.perf_counter() - t0  # the field's first build of a scene included
+            shift = projection.root_offsets(joints, fields[scene_of[i]])
+            raw_shift = shift if refined is unrefined else projection.root_offsets(raw, fields[scene_of[i]])
+            timing["projection_s"] += time.perf_counter() - t0
         out.append(GeneratedMotion(
             joints=np.asarray(joints + shift[:, None], np.float32), fps=float(models.fps), scene_id=scene_id_of(scenes[i]),
             texts=list(instr[i]), seed=int(seed), timing=timing,

@@ -30,6 +30,7 @@ strength 0 is the planner alone. The goal is the world (x, z) the loop gave at t
 from __future__ import annotations
 
 import numpy as np
+import scipy.ndimage
 
 from scemos_jax.motion.layout import ROOT_PLANAR_VEL, ROOT_YAW_VEL
 from scemos_jax.motion.origin import MotionOrigin
@@ -71,8 +72,6 @@ def approach_point(goal: np.ndarray, maps: np.ndarray, offsets: np.ndarray) -> n
     of floor around it (where the body stands to sit or lie down on what is at the goal; the goal
     where the map has none). maps: (B, g, g) height maps centred on the goals at yaw 0 (rows along
     +z, columns along +x: heightmap.body_frame_points), offsets: their cell offsets (g,) m."""
-    import scipy.ndimage
-
     goal, maps, offsets = np.asarray(goal, np.float64), np.asarray(maps), np.asarray(offsets, np.float64)
     g = len(offsets)
     cell = float(offsets[1] - offsets[0]) if g > 1 else 1.0
