@@ -81,3 +81,31 @@ def test_the_field_is_built_once_per_mesh_content():
     a, b = floor(size=3.0, boxes=[BOX]), floor(size=3.0, boxes=[BOX])
     assert projection.scene_field(a) is projection.scene_field(b)
     assert projection.scene_field(floor(size=3.5)) is not projection.scene_field(a)
+
+
+@pytest.fixture(scope="module")
+def walled():
+    """The 4 m floor with a 0.1 m wall 2.5 m tall along its x = 4 edge (x in [3.9, 4.0])."""
+    wall = trimesh.creation.box((0.1, 2.5, 4.0), trimesh.transformations.translation_matrix((3.95, 1.25, 2.0)))
+    mesh = trimesh.util.concatenate([floor(size=4.0), wall])
+    return mesh, projection.scene_field(mesh), VoxelSDF(mesh, voxel=0.02)
+
+
+def test_the_field_is_closed_beyond_the_walls(walled):
+    mesh, field, _ = walled
+    open_field = VoxelSDF(mesh, voxel=projection.VOXEL, y_range=projection.Y_RANGE)
+    beyond, inside = np.array([[4.15, 1.0, 2.0]]), np.array([[2.0, 1.0, 2.0]])
+    assert open_field(beyond)[0] > 0.05 and field(beyond)[0] < -0.05  # free in the open field, solid when closed
+    assert field(inside)[0] == pytest.approx(open_field(inside)[0])  # the room itself is unchanged
+
+
+def test_a_body_that_went_through_a_wall_is_pushed_back_into_the_room(walled):
+    _, field, metric = walled
+    body = _body(3.95, 2.0, 0.0)  # pelvis inside the wall: half the body on each side of it
+    shift = projection.root_offsets(body, field)
+    assert penetration_depth(body, metric).max() > 0.05
+    assert penetration_depth(body + shift[:, None], metric).max() < 0.05
+    assert shift[0, 0] < -0.1  # back into the room (x < 3.9), not out through the far face
+    beyond = _body(4.15, 2.0, 0.0)  # pelvis 0.15 m beyond the wall, outside the room
+    moved = beyond + projection.root_offsets(beyond, field)[:, None]
+    assert metric.outside(beyond[:, 0][:, [0, 2]]).all() and not metric.outside(moved[:, 0][:, [0, 2]]).any()

@@ -7,7 +7,9 @@ the whole body of each frame by a small offset, the pose untouched:
 
 1. the body is the capsule body of `body.capsules` (21 capsules, 5 samples each), the scene a
    signed distance field (`scene.sdf.VoxelSDF`, VOXEL metres: coarser than the evaluation's
-   2 cm grid, so the projection is not fitted to the metric's own field);
+   2 cm grid, so the projection is not fitted to the metric's own field), closed: everything
+   beyond the walls is solid, so a body that crossed a wall is pushed back into the room (in an
+   open field the two faces of a thin wall push a leg both ways and the pushes cancel);
 2. each of ITERATIONS (25) steps moves every frame by the mean over its penetrating samples of
    (depth × the field's outward gradient there); the offset is capped at MAX_SHIFT;
 3. between ROUNDS of steps the offsets are smoothed over time (a Gaussian of SMOOTH_FRAMES) so
@@ -32,7 +34,7 @@ VOXEL = 0.04  # m: the projection's field
 Y_RANGE = (-0.3 - VOXEL / 2, 2.4)  # voxel centres at ±VOXEL/2 about y = 0, so the floor's surface reads y = 0
 ITERATIONS = 25
 ROUNDS = 3
-MAX_SHIFT = 0.5  # m (validation rooms: 0.3 m and 10 steps left 0.054 of frames colliding; 0.5 m and 25 steps 0.035)
+MAX_SHIFT = 0.5  # m (validation rooms, open field: 0.3 m and 10 steps left 0.054 of frames colliding; 0.5 m and 25 steps 0.035; closed 0.013)
 SMOOTH_FRAMES = 2.0  # Gaussian sigma, frames
 _CACHE_SIZE = 32
 
@@ -82,5 +84,5 @@ def scene_field(mesh) -> Any:
     if key not in _fields:
         if len(_fields) >= _CACHE_SIZE:
             _fields.pop(next(iter(_fields)))
-        _fields[key] = VoxelSDF(mesh, voxel=VOXEL, y_range=Y_RANGE)
+        _fields[key] = VoxelSDF(mesh, voxel=VOXEL, y_range=Y_RANGE, closed=True)
     return _fields[key]

@@ -7,7 +7,10 @@ margin) and heights y ∈ [y_min, y_max]; a centre is solid by the crossing-coun
 layers), so every solid of the scene counts — furniture, walls, the floor slab below y = 0.
 
 Outside the room: a column of the grid with no solid voxel at all has no floor under it (beyond
-the walls, in the margin), so a pelvis over it is outside the room.
+the walls, in the margin), so a pelvis over it is outside the room. With `closed=True` those columns
+are made solid at every level before the distances are taken: a wall then has an inside and an
+outside (the room is the only free space), so a leg that went through a thin wall reads a gradient
+back into the room instead of two that cancel in the wall's middle.
 
 Distance: scipy's exact Euclidean distance transform in both directions. For a free voxel, d_out
 is the distance to the nearest solid voxel centre; for a solid one, d_in the distance to the
@@ -64,7 +67,7 @@ class VoxelSDF:
     """
 
     def __init__(self, mesh: Any, voxel: float = DEFAULT_VOXEL, margin: float = DEFAULT_MARGIN,
-                 y_range: tuple = DEFAULT_Y_RANGE):
+                 y_range: tuple = DEFAULT_Y_RANGE, closed: bool = False):
         if not voxel > 0:
             raise ScemosError(f"voxel size must be positive, got {voxel}")
         tm = load_mesh(mesh)
@@ -87,8 +90,10 @@ class VoxelSDF:
         finally:
             sampler.close()
         self.occupied = occ.reshape(nx, nz, ny).transpose(0, 2, 1)
-        self.sdf = signed_distance(self.occupied, self.voxel)
         self.grounded = self.occupied.any(axis=1)  # (nx, nz): a solid (floor, furniture, wall) in the column
+        if closed:
+            self.occupied |= ~self.grounded[:, None, :]
+        self.sdf = signed_distance(self.occupied, self.voxel)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Signed distances (N,) metres of world points (N, 3)."""
