@@ -21,6 +21,12 @@ def base_config(task: str) -> ml_collections.ConfigDict:
     c.eval_every = 0  # steps between validation losses (0: none); the best state goes to checkpoints_best/
     c.eval_batches = 8  # the fixed validation set: the first full batches of the val split
     c.plot_every_checkpoint = True
+    # Fine-tuning (train/finetune.py): start from a trained model's variables (a .safetensors file
+    # of `scemos export-weights`) and train only some of its top-level modules ("decoder"; comma-
+    # separated; "" trains every parameter). With train_only set, the other collections (the
+    # codebook) stay as loaded, so a tokenizer whose encoder and codebook are frozen keeps its tokens.
+    c.init_from = ""
+    c.train_only = ""
 
     c.optimizer = ml_collections.ConfigDict()
     c.optimizer.name = "adam"  # "adam" | "adamw"

@@ -22,6 +22,7 @@ from scemos_jax.configs import load_config, save_config  # noqa: E402
 from scemos_jax.errors import DataError  # noqa: E402
 from scemos_jax.generate import Ablations, generate, load_exported, load_models  # noqa: E402
 from scemos_jax.generate import weights  # noqa: E402
+from scemos_jax.train import variables_io  # noqa: E402
 from scemos_jax.train.checkpoint import checkpoint_identity  # noqa: E402
 
 MODELS = ("tokenizer", "planner", "refiner", "evaluator")
@@ -85,7 +86,7 @@ def test_float16_halves_the_float32_export_and_keeps_integers(exported):
                        "scale": np.float32(0.5)},
             "stats": {"seen": np.array([True, False])}}
     for dtype in weights.DTYPES:
-        back = weights.decode_variables(weights.encode_variables(tree, dtype), "x")
+        back = variables_io.decode_variables(variables_io.encode_variables(tree, dtype), "x")
         assert back["params"]["w"].dtype == np.float32 and back["params"]["n"].dtype == np.int32
         assert back["params"]["scale"].shape == () and back["params"]["scale"] == 0.5
         np.testing.assert_array_equal(back["params"]["n"], tree["params"]["n"])

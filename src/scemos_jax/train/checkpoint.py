@@ -246,11 +246,11 @@ def _abstract_state(config) -> TrainState:
     """Shapes and dtypes of the train state `config` trains, without compiling or running the init,
     placed on this process's first device: a checkpoint saved across several processes (another
     device topology) restores only onto an explicit sharding."""
-    from scemos_jax.train.optim import make_optimizer
+    from scemos_jax.train.optim import training_optimizer
     from scemos_jax.train.tasks import get_task
 
     task = get_task(config)
-    tx = make_optimizer(config.optimizer, int(config.total_steps))
+    tx = training_optimizer(config)
     batch = {k: np.zeros((1,) + tuple(e[0]), np.dtype(e[1])) for k, e in task.batch_spec.items()}
     shapes = jax.eval_shape(lambda: create_state(task.init_variables(jax.random.PRNGKey(0), batch), tx, 0))
     device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])

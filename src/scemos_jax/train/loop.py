@@ -23,9 +23,9 @@ from tqdm import tqdm
 
 from scemos_jax import configs, folder_safety
 from scemos_jax.errors import ScemosError
-from scemos_jax.train import distributed, logging as run_logging
+from scemos_jax.train import distributed, finetune, logging as run_logging
 from scemos_jax.train.checkpoint import BEST_FOLDER, Checkpointer, abstract_like, saved_steps
-from scemos_jax.train.optim import learning_rate_schedule, make_optimizer
+from scemos_jax.train.optim import learning_rate_schedule, trained_modules, training_optimizer
 from scemos_jax.train.sharding import local_batch_size, make_mesh, replicate, replicated, shard_batch
 from scemos_jax.train.state import TrainState, all_finite, create_state, host_copy
 from scemos_jax.train.tasks import Task
@@ -35,10 +35,11 @@ class TrainingDiverged(ScemosError):
     """The loss became NaN or infinite; the run stopped without writing a checkpoint."""
 
 
-def make_train_step(task: Task, tx: optax.GradientTransformation, schedule, mesh):
+def make_train_step(task: Task, tx: optax.GradientTransformation, schedule, mesh, train_extra: bool = True):
     """`train_step(state, batch, rng) -> (state, metrics)`, jitted with the state donated.
 
     rng is the run's base key; the step's randomness is fold_in(rng, step) with step = state.step + 1.
+    train_extra False: the collections other than params (the codebook) keep their values.
     """
 
     def train_step(state: TrainState, batch, rng):
@@ -52,8 +53,8 @@ def make_train_step(task: Task, tx: optax.GradientTransformation, schedule, mesh
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         out = {"loss": loss, **metrics, "grad_norm": optax.global_norm(grads), "lr": schedule(state.step)}
-        new_state = state.replace(step=step, params=params, opt_state=opt_state,
-                                  extra={**state.extra, **dict(new_extra)})
+        extra = {**state.extra, **dict(new_extra)} if train_extra else state.extra
+        new_state = state.replace(step=step, params=params, opt_state=opt_state, extra=extra)
         return new_state, out
 
     rep = replicated(mesh)
@@ -199,8 +200,11 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
     data_iter.set_state(before)
 
     schedule = learning_rate_schedule(config.optimizer, total)
-    tx = make_optimizer(config.optimizer, total)
+    modules = trained_modules(config)
+    tx = training_optimizer(config)
     state = init_state(config, task, tx, mesh, sample)
+    if config.get("init_from", ""):  # a checkpoint of this run, resumed below, still wins
+        state = replicate(finetune.load_initial(host_copy(state), config.init_from), mesh)
     if is_main:  # only now that the data and the model built: a failed start leaves no config behind
         configs.save_config(config, workdir)
     checkpointer = Checkpointer(workdir, keep, asynchronous=bool(config.get("checkpoint_async", False)))
@@ -213,7 +217,7 @@ def _train(config, workdir: pathlib.Path, task: Task, keep: int, devices, progre
 
     logger = run_logging.MetricsLogger(workdir, resume_step=start)
     logger.write_environment(mesh)
-    train_step = make_train_step(task, tx, schedule, mesh)
+    train_step = make_train_step(task, tx, schedule, mesh, train_extra=not modules)
     rng = replicate(host_copy(state.rng), mesh)  # a separate buffer: the state's own is donated
     plot_each = bool(config.get("plot_every_checkpoint", True))
     eval_every = int(config.get("eval_every", 0) or 0)

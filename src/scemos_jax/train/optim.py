@@ -1,7 +1,9 @@
-"""The optimiser from `config.optimizer`: Adam/AdamW, linear warm-up, cosine/constant decay, clipping."""
+"""The optimiser from `config.optimizer`: Adam/AdamW, linear warm-up, cosine/constant decay, clipping;
+restricted to the modules `config.train_only` names (fine-tuning part of a model)."""
 
 from __future__ import annotations
 
+import jax
 import ml_collections
 import optax
 
@@ -38,3 +40,29 @@ def make_optimizer(opt: ml_collections.ConfigDict, total_steps: int) -> optax.Gr
     if float(opt.clip_norm) > 0:
         return optax.chain(optax.clip_by_global_norm(float(opt.clip_norm)), core)
     return core
+
+
+def trained_modules(config) -> tuple[str, ...]:
+    """The top-level parameter modules `config.train_only` names; () trains everything."""
+    return tuple(m.strip() for m in str(config.get("train_only", "") or "").split(",") if m.strip())
+
+
+def restrict(tx: optax.GradientTransformation, modules: tuple[str, ...]) -> optax.GradientTransformation:
+    """`tx` on the parameters under `modules` (top-level names); every other parameter gets a zero
+    update (no optimiser state is kept for it). `modules` () returns `tx` itself."""
+    if not modules:
+        return tx
+
+    def labels(params):
+        missing = [m for m in modules if m not in params]
+        if missing:
+            raise ScemosError(f"config.train_only names {', '.join(missing)}, which the model does not have "
+                              f"(its modules: {', '.join(sorted(params))})")
+        return {k: jax.tree.map(lambda _: "train" if k in modules else "frozen", v) for k, v in params.items()}
+
+    return optax.multi_transform({"train": tx, "frozen": optax.set_to_zero()}, labels)
+
+
+def training_optimizer(config: ml_collections.ConfigDict) -> optax.GradientTransformation:
+    """The optimiser a run of `config` trains with (and its checkpoints' optimiser state has)."""
+    return restrict(make_optimizer(config.optimizer, int(config.total_steps)), trained_modules(config))
