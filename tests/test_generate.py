@@ -352,8 +352,7 @@ def test_the_scene_projection_only_adds_its_offsets_to_the_same_motion(models):
     [plain] = run(models, [sunk], project=False)
     [moved] = run(models, [sunk], project=True)
     np.testing.assert_array_equal(plain.tokens, moved.tokens)  # a step after sampling: the same tokens
-    assert not plain.shift.any() and moved.shift.shape == (FRAMES, 3)
-    assert moved.shift[:, 1].mean() > 0.05  # lifted out of the slab
-    np.testing.assert_allclose(moved.joints - moved.shift[:, None], plain.joints, atol=1e-5)
-    np.testing.assert_allclose(moved.unrefined_joints - moved.unrefined_shift[:, None], plain.unrefined_joints,
-                               atol=1e-5)
+    assert not plain.shift.any() and moved.shift.shape == (FRAMES, 22, 3)
+    assert moved.shift[:, 0, 1].mean() > 0.05  # lifted out of the slab
+    np.testing.assert_allclose(moved.joints - moved.shift, plain.joints, atol=1e-5)
+    np.testing.assert_allclose(moved.unrefined_joints - moved.unrefined_shift, plain.unrefined_joints, atol=1e-5)

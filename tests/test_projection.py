@@ -15,6 +15,7 @@ from conftest import REST_POSE  # noqa: E402
 
 from scemos_jax.body.capsules import capsule_points, penetration_depth  # noqa: E402
 from scemos_jax.generate import projection  # noqa: E402
+from scemos_jax import skeleton  # noqa: E402
 from scemos_jax.scene.sdf import VoxelSDF  # noqa: E402
 
 BOX = (2.0, 2.0, 0.5, 0.5)  # centre x, z, half-size, height: x and z in [1.5, 2.5], top at 0.5
@@ -109,3 +110,41 @@ def test_a_body_that_went_through_a_wall_is_pushed_back_into_the_room(walled):
     beyond = _body(4.15, 2.0, 0.0)  # pelvis 0.15 m beyond the wall, outside the room
     moved = beyond + projection.root_offsets(beyond, field)[:, None]
     assert metric.outside(beyond[:, 0][:, [0, 2]]).all() and not metric.outside(moved[:, 0][:, [0, 2]]).any()
+
+
+def _seated_body(x, z, ankle_y):
+    """REST_POSE with its thighs forward and shins down (a seated pose, pelvis 0.49 m above the
+    ankles), moved so that its pelvis is at (x, z) and its ankles at height ankle_y."""
+    pose = REST_POSE.copy()
+    for hip, knee, ankle, toe in ((1, 4, 7, 10), (2, 5, 8, 11)):
+        pose[knee] = pose[hip] + (0.0, 0.0, 0.36)
+        pose[ankle] = pose[knee] + (0.0, -0.40, 0.0)
+        pose[toe] = pose[ankle] + (0.01, -0.06, 0.13)
+    return (pose + np.array([x - pose[0, 0], ankle_y - pose[7, 1], z - pose[0, 2]]))[None]
+
+
+def _bones(j):
+    return np.linalg.norm(j[:, 1:] - j[:, skeleton.PARENTS[1:]], axis=-1)
+
+
+def test_a_seated_body_with_its_feet_in_the_floor_bends_its_knees_instead_of_rising(room):
+    field, metric = room
+    body = _seated_body(0.8, 0.8, ankle_y=-0.02)  # the feet about 0.1 m into the floor, nothing else in a solid
+    assert projection.seated(body).all() and not projection.seated(_body(0.8, 0.8, 0.0)).any()
+    np.testing.assert_array_equal(projection.root_offsets(body, field), 0.0)  # not lifted for its feet
+    moved = body + projection.project(body, field)
+    assert penetration_depth(body, metric).max() > 0.08
+    assert penetration_depth(moved, metric).max() < 0.03
+    legs = [4, 5, 7, 8, 10, 11]  # knees, ankles, toes
+    np.testing.assert_array_equal(np.delete(moved, legs, axis=1), np.delete(body, legs, axis=1))
+    np.testing.assert_allclose(_bones(moved), _bones(body), atol=1e-9)  # rigid bones
+    assert (moved[0, [7, 8], 1] > body[0, [7, 8], 1] + 0.05).all()  # the ankles came up
+
+
+def test_a_floor_thinner_than_a_voxel_keeps_the_closed_room_open():
+    # a 2 cm floor holds no 4 cm voxel centre, but its surface is still there: the room stays free
+    thin = trimesh.creation.box((4.0, 0.02, 4.0), trimesh.transformations.translation_matrix((2.0, -0.01, 2.0)))
+    field = projection.scene_field(thin)
+    assert field(np.array([[2.0, 0.5, 2.0]]))[0] > 0.3
+    body = _body(2.0, 2.0, 0.01)
+    np.testing.assert_array_equal(projection.project(body, field), 0.0)

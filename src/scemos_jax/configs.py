@@ -232,9 +232,21 @@ def flatten(config: ml_collections.ConfigDict, prefix: str = "") -> dict[str, An
     return out
 
 
+# Keys whose default means "nothing changes" (fine-tuning, train/finetune.py): left out of a config's
+# JSON while at that default, so configs saved and stage hashes taken before they existed stay equal.
+UNSET_WHEN_EMPTY = ("init_from", "train_only")
+
+
+def _without_unset(tree):
+    if not isinstance(tree, dict):
+        return tree
+    return {k: _without_unset(v) for k, v in tree.items() if not (k in UNSET_WHEN_EMPTY and v == "")}
+
+
 def config_to_json(config: ml_collections.ConfigDict) -> str:
-    """A stable JSON text of the config (sorted keys; tuples become lists)."""
-    return json.dumps(config.to_dict(), indent=2, sort_keys=True, default=str)
+    """A stable JSON text of the config (sorted keys; tuples become lists; UNSET_WHEN_EMPTY keys
+    left out while empty)."""
+    return json.dumps(_without_unset(config.to_dict()), indent=2, sort_keys=True, default=str)
 
 
 def save_config(config: ml_collections.ConfigDict, workdir: os.PathLike) -> pathlib.Path:

@@ -152,7 +152,7 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
         out += [np.asarray(getattr(m, main), np.float64)[:c["frames"]] for m, c in zip(motions, group)]
         if unprojected is not None:
             shift = "shift" if main == "joints" else "unrefined_shift"
-            unprojected += [(np.asarray(getattr(m, main), np.float64) - np.asarray(getattr(m, shift), np.float64)[:, None])
+            unprojected += [(np.asarray(getattr(m, main), np.float64) - np.asarray(getattr(m, shift), np.float64))
                             [:c["frames"]] for m, c in zip(motions, group)]
         if other_root is not None:
             other_root += [np.asarray(getattr(m, twin), np.float64)[:c["frames"]] for m, c in zip(motions, group)]

@@ -46,9 +46,9 @@ class GeneratedMotion:
     start: (x, z) metres, yaw radians; timing: seconds (shared by the batch it was made in);
     goals: (c, 2) world (x, z) metres of the goal a goal-input planner was given at each of its c
     BEV captures, goal_frames: (c,) the model frame each capture began at (both empty otherwise);
-    shift / unrefined_shift: (T, 3) metres the scene projection added to every joint of `joints` /
-    `unrefined_joints` (generate/projection.py; zeros without it): `features` are those of
-    `joints - shift[:, None]`."""
+    shift / unrefined_shift: (T, 22, 3) metres the scene projection added to each joint of `joints` /
+    `unrefined_joints` (generate/projection.py: one root offset per frame on every joint, plus the
+    leg fix at knees, ankles and toes; zeros without it): `features` are those of `joints - shift`."""
 
     joints: np.ndarray
     fps: float
@@ -294,16 +294,16 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
         origin = MotionOrigin(x=np.float64(start_xz[i, 0]), z=np.float64(start_xz[i, 1]), yaw=np.float64(start_yaw[i]))
         joints = np.asarray(joints_from_features(refined[i], origin, models.fps), np.float64)
         raw = np.asarray(joints_from_features(unrefined[i], origin, models.fps), np.float64)
-        shift, raw_shift = np.zeros((len(joints), 3)), np.zeros((len(raw), 3))
+        shift, raw_shift = np.zeros(joints.shape), np.zeros(raw.shape)
         if project:
             t0 = time.perf_counter()
-            shift = projection.root_offsets(joints, fields[scene_of[i]])
-            raw_shift = shift if refined is unrefined else projection.root_offsets(raw, fields[scene_of[i]])
+            shift = projection.project(joints, fields[scene_of[i]])
+            raw_shift = shift if refined is unrefined else projection.project(raw, fields[scene_of[i]])
             timing["projection_s"] += time.perf_counter() - t0
         out.append(GeneratedMotion(
-            joints=np.asarray(joints + shift[:, None], np.float32), fps=float(models.fps), scene_id=scene_id_of(scenes[i]),
+            joints=np.asarray(joints + shift, np.float32), fps=float(models.fps), scene_id=scene_id_of(scenes[i]),
             texts=list(instr[i]), seed=int(seed), timing=timing,
-            unrefined_joints=np.asarray(raw + raw_shift[:, None], np.float32),
+            unrefined_joints=np.asarray(raw + raw_shift, np.float32),
             features=np.asarray(refined[i], np.float32), tokens=result.tokens[i], heightmaps=result.maps[i],
             map_poses=result.map_poses[i], spans=result.spans[i], start=start_xz[i].copy(), yaw=float(start_yaw[i]),
             goals=result.goals[i], goal_frames=result.goal_tokens[i] * fpt,

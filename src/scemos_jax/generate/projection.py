@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 import scipy.ndimage
 
-from scemos_jax.body.capsules import capsule_points
+from scemos_jax.body.capsules import CAPSULE_NAMES, capsule_points
+from scemos_jax.skeleton import LEFT_FOOT, LEFT_HIP, PARENTS, PELVIS, RIGHT_FOOT, RIGHT_HIP
 
 VOXEL = 0.04  # m: the projection's field
 Y_RANGE = (-0.3 - VOXEL / 2, 2.4)  # voxel centres at ±VOXEL/2 about y = 0, so the floor's surface reads y = 0
@@ -36,6 +37,11 @@ ITERATIONS = 25
 ROUNDS = 3
 MAX_SHIFT = 0.5  # m (validation rooms, open field: 0.3 m and 10 steps left 0.054 of frames colliding; 0.5 m and 25 steps 0.035; closed 0.013)
 SMOOTH_FRAMES = 2.0  # Gaussian sigma, frames
+SEATED_DROP = 0.55  # m: a pelvis less than this above its lower ankle sits, kneels or lies (standing: ~0.85)
+LEG_ITERATIONS = 10
+LEGS = ((LEFT_HIP, LEFT_FOOT), (RIGHT_HIP, RIGHT_FOOT))  # (hip, (ankle, toe)); the knee is the ankle's parent
+# capsule samples of the lower legs (shins and feet): a seated body does not move for them
+_LOWER_LEG = np.repeat([n.endswith(("shin", "foot")) for n in CAPSULE_NAMES], 5)
 _CACHE_SIZE = 32
 
 
@@ -55,11 +61,14 @@ def root_offsets(joints: np.ndarray, sdf) -> np.ndarray:
     joints = np.asarray(joints, np.float64)
     points, radii = capsule_points(joints)  # (T, P, 3), (P,)
     t, p = points.shape[:2]
+    # A seated body whose feet are in the floor is not lifted off its seat for them: leg_fix bends
+    # the knees instead.
+    counted = ~(seated(joints)[:, None] & _LOWER_LEG[None])
     shift = np.zeros((t, 3))
     for r in range(ROUNDS):
         for _ in range(ITERATIONS):
             moved = (points + shift[:, None]).reshape(-1, 3)
-            depth = np.maximum(radii[None] - sdf(moved).reshape(t, p), 0.0)
+            depth = np.maximum(radii[None] - sdf(moved).reshape(t, p), 0.0) * counted
             inside = depth > 0
             if not inside.any():
                 break
@@ -70,6 +79,65 @@ def root_offsets(joints: np.ndarray, sdf) -> np.ndarray:
         if r < ROUNDS - 1:
             shift = scipy.ndimage.gaussian_filter1d(shift, SMOOTH_FRAMES, axis=0, mode="nearest")
     return shift
+
+
+def seated(joints: np.ndarray) -> np.ndarray:
+    """(T,) bool: frames whose pelvis is less than SEATED_DROP above its lower ankle."""
+    joints = np.asarray(joints, np.float64)
+    return joints[:, PELVIS, 1] - joints[:, [LEFT_FOOT[0], RIGHT_FOOT[0]], 1].min(axis=1) < SEATED_DROP
+
+
+def _two_bone(hip, knee, ankle, target):
+    """Knee and ankle positions (N, 3) that put the ankle at `target` (or as near as the leg
+    reaches), the hip fixed, both bone lengths kept and the knee bent the way it was."""
+    l1, l2 = np.linalg.norm(knee - hip, axis=1), np.linalg.norm(ankle - knee, axis=1)
+    reach = target - hip
+    d = np.linalg.norm(reach, axis=1)
+    u = reach / np.maximum(d, 1e-9)[:, None]
+    d = np.clip(d, np.abs(l1 - l2) + 1e-4, l1 + l2 - 1e-4)
+    along = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
+    across = np.sqrt(np.maximum(l1 ** 2 - along ** 2, 0.0))
+    pole = (knee - hip) - np.sum((knee - hip) * u, axis=1, keepdims=True) * u
+    pole /= np.maximum(np.linalg.norm(pole, axis=1, keepdims=True), 1e-9)
+    new_knee = hip + along[:, None] * u + across[:, None] * pole
+    return new_knee, hip + d[:, None] * u
+
+
+def leg_fix(joints: np.ndarray, sdf) -> np.ndarray:
+    """(T, 22, 3) float64 metres to add to the knees, ankles and toes of `joints` (T, 22, 3) so that
+    each lower leg leaves the solids it is in (the floor, a seat's front): each of LEG_ITERATIONS
+    steps moves the ankle and toe by the mean of (depth × outward gradient) over the shin's and
+    foot's penetrating capsule samples, then a two-bone fit puts the knee back between the fixed
+    hip and the moved ankle."""
+    out = np.array(joints, np.float64)
+    for hip, (ankle, toe) in LEGS:
+        knee = int(PARENTS[ankle])
+        side = "left" if hip == LEFT_HIP else "right"
+        samples = np.concatenate([np.arange(5) + 5 * CAPSULE_NAMES.index(f"{side}_{part}") for part in ("shin", "foot")])
+        for _ in range(LEG_ITERATIONS):
+            pts, radii = capsule_points(out)
+            pts, radii = pts[:, samples], radii[samples]  # (T, 10, 3)
+            t = len(pts)
+            moved = pts.reshape(-1, 3)
+            depth = np.maximum(radii[None] - sdf(moved).reshape(t, -1), 0.0)
+            inside = depth > 0
+            rows = inside.any(axis=1)
+            if not rows.any():
+                break
+            push = (depth[..., None] * _outward(sdf, moved).reshape(t, -1, 3)).sum(axis=1)
+            push = push[rows] / inside[rows].sum(axis=1)[:, None]
+            new_knee, new_ankle = _two_bone(out[rows, hip], out[rows, knee], out[rows, ankle], out[rows, ankle] + push)
+            out[rows, toe] += new_ankle - out[rows, ankle]
+            out[rows, knee], out[rows, ankle] = new_knee, new_ankle
+    return out - np.asarray(joints, np.float64)
+
+
+def project(joints: np.ndarray, sdf) -> np.ndarray:
+    """(T, 22, 3) float64 metres the projection adds to each joint of `joints` (T, 22, 3): the
+    frame's root offset (`root_offsets`) on every joint, then the leg fix (`leg_fix`)."""
+    joints = np.asarray(joints, np.float64)
+    moved = joints + root_offsets(joints, sdf)[:, None]
+    return moved + leg_fix(moved, sdf) - joints
 
 
 _fields: dict[str, Any] = {}

@@ -7,8 +7,9 @@ margin) and heights y ∈ [y_min, y_max]; a centre is solid by the crossing-coun
 layers), so every solid of the scene counts — furniture, walls, the floor slab below y = 0.
 
 Outside the room: a column of the grid with no solid voxel at all has no floor under it (beyond
-the walls, in the margin), so a pelvis over it is outside the room. With `closed=True` those columns
-are made solid at every level before the distances are taken: a wall then has an inside and an
+the walls, in the margin), so a pelvis over it is outside the room. With `closed=True` the columns
+that cross no surface of the mesh at all are made solid at every level before the distances are
+taken (surfaces rather than solid voxels, so that a floor thinner than a voxel keeps its room open): a wall then has an inside and an
 outside (the room is the only free space), so a leg that went through a thin wall reads a gradient
 back into the room instead of two that cancel in the wall's middle.
 
@@ -38,11 +39,14 @@ COLUMN_CHUNK = 8192      # columns per winding evaluation (bounds the (R, ny, hi
 MAX_VOXELS = 200_000_000
 
 
-def column_occupancy(sampler: OccupancySampler, cols_xz: np.ndarray, levels: np.ndarray) -> np.ndarray:
-    """(R, ny) bool: is the point (x, level, z) inside a solid, for columns (R, 2) and levels (ny,)."""
+def column_occupancy(sampler: OccupancySampler, cols_xz: np.ndarray, levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((R, ny) bool: is the point (x, level, z) inside a solid, (R,) bool: does the column cross
+    any surface at all) for columns (R, 2) and levels (ny,)."""
     out = np.zeros((len(cols_xz), len(levels)), bool)
+    surfaced = np.zeros(len(cols_xz), bool)
     for caster in sampler.layers:
         hit_y, sign = sampler.column_crossings(cols_xz.astype(np.float32), caster)
+        surfaced |= ~np.isnan(hit_y).all(axis=1)
         used = int((~np.isnan(hit_y)).sum(axis=1).max(initial=0))  # hits are packed top first
         hit_y, sign = hit_y[:, :used], sign[:, :used]
         winding = np.zeros(sign.shape, np.int16)
@@ -56,7 +60,7 @@ def column_occupancy(sampler: OccupancySampler, cols_xz: np.ndarray, levels: np.
             sl = slice(r0, r0 + COLUMN_CHUNK)
             above = (ys[sl, None, :] > levels[None, :, None]).sum(-1)  # hits above each level
             out[sl] |= np.take_along_axis(padded[sl], above, axis=1) > 0
-    return out
+    return out, surfaced
 
 
 class VoxelSDF:
@@ -86,13 +90,13 @@ class VoxelSDF:
         cols = np.stack(np.meshgrid(xs, zs, indexing="ij"), -1).reshape(-1, 2)
         sampler = OccupancySampler(tm, grid=1, radius=1.0, height=1.0, max_hits=64)
         try:
-            occ = column_occupancy(sampler, cols, ys)  # (nx*nz, ny)
+            occ, surfaced = column_occupancy(sampler, cols, ys)  # (nx*nz, ny), (nx*nz,)
         finally:
             sampler.close()
         self.occupied = occ.reshape(nx, nz, ny).transpose(0, 2, 1)
         self.grounded = self.occupied.any(axis=1)  # (nx, nz): a solid (floor, furniture, wall) in the column
-        if closed:
-            self.occupied |= ~self.grounded[:, None, :]
+        if closed:  # by surfaces, not solids: a floor thinner than a voxel (or a bare plane) still counts
+            self.occupied |= ~surfaced.reshape(nx, nz)[:, None, :]
         self.sdf = signed_distance(self.occupied, self.voxel)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
