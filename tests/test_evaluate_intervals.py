@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from scemos_jax.evaluate import intervals
-from scemos_jax.evaluate.case_scores import paired, pooled, stratified
+from scemos_jax.evaluate.case_scores import on_target_by_action, paired, pooled, stratified
 
 
 def _successes(n, share):
@@ -83,3 +83,19 @@ def test_strata_keep_their_cases_and_pool_the_seeds():
     row, counts = pooled(seed0)
     assert row["goal_reach"] == pytest.approx(0.5) and row["penetration_mean_cm"] == pytest.approx(0.5)
     assert row["penetration_max_cm"] == 1.0 and counts["goal_cases"] == 4 and counts["on_target_cases"] == 0
+
+
+def test_on_target_by_action_groups_the_navigation_cases_and_pools_sit_with_lie():
+    strata = ["navigation", "navigation", "navigation", "at target"]
+    actions = ["sit", "lie", "step_up", "sit"]
+
+    def on(ok):
+        return {**_score(1), "on_target": (ok, 1)}
+
+    seed0, seed1 = [on(1), on(0), on(1), on(1)], [on(0), on(0), on(1), on(1)]
+    table = on_target_by_action({"SceMoS": [seed0, seed1]}, strata, actions, seed=0)
+    assert list(table) == ["sit", "lie", "sit or lie", "step_up"]
+    assert table["sit"]["cases"] == 1 and table["sit or lie"]["cases"] == 2  # the at-target sit is not counted
+    assert table["sit"]["rows"]["SceMoS"]["value"] == pytest.approx(1 / 2)  # 1 of 2 seeds
+    assert table["sit or lie"]["rows"]["SceMoS"]["value"] == pytest.approx(1 / 4)
+    assert table["step_up"]["rows"]["SceMoS"]["value"] == 1.0

@@ -70,6 +70,25 @@ def stratified(rows: dict[str, list[list[dict]]], strata: list[str], seed: int) 
     return out
 
 
+# The actions the on-target table groups, and the groups it adds: a seat or a bed reached and used.
+ON_TARGET_GROUPS = {"sit": ("sit",), "lie": ("lie",), "sit or lie": ("sit", "lie"), "step_up": ("step_up",)}
+
+
+def on_target_by_action(rows: dict[str, list[list[dict]]], strata: list[str], actions: list[str], seed: int,
+                        stratum: str = "navigation") -> dict:
+    """{group: {"cases": n, "rows": {row: on-target interval}}} over the cases of `stratum`, by the
+    case's action (ON_TARGET_GROUPS; groups without a case left out): the strata pool the actions,
+    and walking to a seat and sitting on it is another matter than stepping onto a platform."""
+    out = {}
+    for group, members in ON_TARGET_GROUPS.items():
+        keep = [i for i, (s, a) in enumerate(zip(strata, actions)) if s == stratum and a in members]
+        if keep:
+            out[group] = {"cases": len(keep), "rows": {row: intervals.ratio_interval(*_per_case(seeds, "on_target", keep),
+                                                                                     seed=seed)
+                                                       for row, seeds in rows.items()}}
+    return out
+
+
 def paired(a: list[list[dict]], b: list[list[dict]], strata: list[str], seed: int) -> dict:
     """{stratum: {metric: {value, low, high, cases}}}: row a − row b, paired by case and seed (the
     same number of seeds on both sides, seed k of a with seed k of b), resampling cases."""

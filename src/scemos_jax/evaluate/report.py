@@ -59,6 +59,14 @@ def _strata(report: dict) -> list[str]:
         for row, cells in stratum["rows"].items():
             lines.append(f"| {row} | {cells['seeds']} | " + " | ".join(_interval(cells[k]) for k, _ in STRATA_COLUMNS)
                          + " |")
+    by_action = report.get("on_target_by_action") or {}
+    if by_action:
+        rows = list(next(iter(by_action.values()))["rows"])
+        lines += ["", "### On target by action (navigation)", "",
+                  "| method | " + " | ".join(f"{g} ({v['cases']})" for g, v in by_action.items()) + " |",
+                  "|---|" + "---|" * len(by_action)]
+        for row in rows:
+            lines.append(f"| {row} | " + " | ".join(_interval(v["rows"][row]) for v in by_action.values()) + " |")
     for pair, by_stratum in report.get("paired", {}).items():
         lines += ["", f"### Paired difference: {pair}", "",
                   "| stratum | " + " | ".join(f"Δ {t[:-2]}" for _, t in STRATA_COLUMNS) + " |",

@@ -335,6 +335,8 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
         "manifest": {"version": manifest["version"], "hash": manifest["hash"], "num_cases": len(cases),
                      "counts": counts},
         "fps": fps, "table1": rows, "strata": case_scores.stratified(per_case, strata, int(ev.seed)),
+        "on_target_by_action": case_scores.on_target_by_action(per_case, strata, [c["action"] for c in cases],
+                                                               int(ev.seed)),
         "paired": paired, "goal_head": goal_head, "table2": table2, "notes": notes,
     }
     write_report(report, pathlib.Path(out))
