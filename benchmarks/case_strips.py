@@ -7,8 +7,8 @@
 case, so re-generating one batch with the same models gives exactly the motions the report scored.
 This walks the manifest's batches in order (paired seed --seed-index), scores every navigation
 case with the evaluation's own rules, and writes a four-frame strip (`scemos generate --strip`'s
-figure) of the first --successes that reach their target and the first --failures that do not,
-plus `cases.json` with each pictured case's text, scores and start distance. One JSON line on stdout.
+figure) of the first --successes that reach their target and the first --failures that do not
+(and with --seated N the first N sit cases that end seated on the seat by the strict rule), plus `cases.json` with each pictured case's text, scores and start distance. One JSON line on stdout.
 With --tally it goes on through every navigation case and adds, per action, how many reached the
 goal and how many were on target (the report pools the actions of a stratum).
 """
@@ -51,6 +51,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed-index", type=int, default=0, help="which paired seed of the report")
     ap.add_argument("--successes", type=int, default=2)
     ap.add_argument("--failures", type=int, default=1)
+    ap.add_argument("--seated", type=int, default=0, help="also the first N sit cases seated on target")
     ap.add_argument("--out", required=True, help="folder for the PNGs and cases.json")
     ap.add_argument("--tally", action="store_true", help="score every navigation case, per action")
     args = ap.parse_args(argv)
@@ -64,7 +65,7 @@ def main(argv=None) -> int:
     scenes = SceneCache(ds, float(config.evaluate.get("voxel", 0.02)))
     models = load(args)
     batch = max(1, int(gen.get("batch", 8)))
-    want = {True: args.successes, False: args.failures}
+    want = {True: args.successes, False: args.failures, "seated": args.seated}
     picked: list[dict] = []
     tally: dict = {}  # action -> [cases, goal reached, on-target cases, on target]
     os.makedirs(args.out, exist_ok=True)
@@ -83,11 +84,13 @@ def main(argv=None) -> int:
             t[1] += int(reached)
             t[2] += int(scores["on_target"][1])
             t[3] += int(scores["on_target"][0])
-            if want[reached] <= 0:
+            kind = "seated" if case["action"] == "sit" and scores["on_target"][0] and want["seated"] > 0 else reached
+            if want[kind] <= 0:
                 continue
-            want[reached] -= 1
+            want[kind] -= 1
             scene = ds.scene(case["scene"])
-            name = f"{'reached' if reached else 'missed'}_{case['id'].replace(':', '_')}"
+            label = {"seated": "seated", True: "reached", False: "missed"}[kind]
+            name = f"{label}_{case['id'].replace(':', '_')}"
             text = case["instructions"][0]
             render_motion_strip(joints, fps, os.path.join(args.out, f"{name}.png"), mesh=scene.raw,
                                 objects=scene.objects, annotations=[Annotation(0, len(joints), text, "generated")],
@@ -97,10 +100,10 @@ def main(argv=None) -> int:
                            "start_distance_m": case.get("start_distance"), "seed": case["seed"],
                            "goal_reach": reached, "on_target": scores["on_target"],
                            "contact": scores["contact"], "collision_share": scores["collision_share"]})
-        if want[True] <= 0 and want[False] <= 0 and not args.tally:
+        if all(v <= 0 for v in want.values()) and not args.tally:
             break
     atomic_write_text(os.path.join(args.out, "cases.json"), json.dumps(picked, indent=1) + "\n")
-    out = {"pictured": len(picked), "missing": want, "out": args.out}
+    out = {"pictured": len(picked), "missing": {str(k): v for k, v in want.items()}, "out": args.out}
     if args.tally:
         out["by_action"] = {a: dict(zip(("cases", "goal_reached", "on_target_cases", "on_target"), v))
                             for a, v in sorted(tally.items())}

@@ -1,23 +1,27 @@
-"""Scene projection: per-frame root offsets that take a generated body out of the solids it is in.
+"""Scene projection: per-joint offsets that take a generated body out of the solids it is in.
 
 The decoder reads a local height map but nothing stops its pose from sinking into the floor or
 into the seat it arrives at, and the planner's path can brush furniture; on the validation rooms
-two in five generated frames had the capsule body more than 5 cm inside a solid. This step moves
-the whole body of each frame by a small offset, the pose untouched:
+two in five generated frames had the capsule body more than 5 cm inside a solid. `project` moves
+each frame's body out, in two parts:
 
-1. the body is the capsule body of `body.capsules` (21 capsules, 5 samples each), the scene a
-   signed distance field (`scene.sdf.VoxelSDF`, VOXEL metres: coarser than the evaluation's
-   2 cm grid, so the projection is not fitted to the metric's own field), closed: everything
-   beyond the walls is solid, so a body that crossed a wall is pushed back into the room (in an
-   open field the two faces of a thin wall push a leg both ways and the pushes cancel);
-2. each of ITERATIONS (25) steps moves every frame by the mean over its penetrating samples of
-   (depth × the field's outward gradient there); the offset is capped at MAX_SHIFT;
-3. between ROUNDS of steps the offsets are smoothed over time (a Gaussian of SMOOTH_FRAMES) so
-   that the body does not jitter; the last round is not smoothed, so what it resolves stays.
+1. `root_offsets`, the whole body of each frame by one offset, the pose untouched:
+   - the body is the capsule body of `body.capsules` (21 capsules, 5 samples each), the scene a
+     signed distance field (`scene.sdf.VoxelSDF`, VOXEL metres: coarser than the evaluation's
+     2 cm grid, so the projection is not fitted to the metric's own field), closed: everything
+     beyond the walls is solid, so a body that crossed a wall is pushed back into the room (in an
+     open field the two faces of a thin wall push a leg both ways and the pushes cancel);
+   - each of ITERATIONS (25) steps moves every frame by the mean over its penetrating samples of
+     (depth × the field's outward gradient there); the offset is capped at MAX_SHIFT;
+   - between ROUNDS of steps the offsets are smoothed over time (a Gaussian of SMOOTH_FRAMES) so
+     that the body does not jitter; the last round is not smoothed, so what it resolves stays;
+   - a seated frame (`seated`) does not move for its shins and feet: lifting a seated body to free
+     its feet takes it off its seat. Offsets do not accumulate along the motion, so the path keeps
+     its course: a body that walks through a table is pushed out by at most MAX_SHIFT, not rerouted.
+2. `leg_fix`: a lower leg still in a solid has its ankle and toe moved out and its knee re-bent
+   between the fixed hip and the moved ankle (bone lengths kept).
 
-Offsets do not accumulate along the motion (each frame has its own), so the path keeps its
-course: a body that walks through a table is pushed out by at most MAX_SHIFT (0.5 m), not rerouted.
-Offsets are per frame (T, 3) metres, added to every joint.
+The result is (T, 22, 3) metres added to the joints.
 """
 
 from __future__ import annotations
