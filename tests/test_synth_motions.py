@@ -11,7 +11,8 @@ from scemos_jax.sources.procedural.checks import (
     MAX_BONE_DRIFT, MAX_FOOT_SLIDE, bone_drift, check_sequence, foot_contacts, foot_slide)
 from scemos_jax.sources.procedural.gait import MIN_WALK_DISTANCE, RANGES, gait_figures, gait_problems, strides
 from scemos_jax.sources.procedural.locomotion import SWING_FRAC, animate_steps, feet_of
-from scemos_jax.sources.procedural.motion_rig import pose_joints, standing_params, two_bone_ik
+from scemos_jax.kinematics import two_bone_ik
+from scemos_jax.sources.procedural.motion_rig import pose_joints, standing_params
 from scemos_jax.sources.procedural.paths import BLEND_TURN, MAX_STEP_TURN, path_steps, plan_path
 from scemos_jax.dataset.types import Annotation
 from scemos_jax.sources.procedural.motion_sdf import CulledSdf

@@ -3,6 +3,9 @@
 FK: world_rot[j] = world_rot[parent] @ local[j];  pos[j] = pos[parent] + world_rot[parent] @ offset[j].
 So the local rotation of joint j orients j's children; leaves' rotations move nothing.
 
+`two_bone_ik`: a limb's middle and end joints placed for an end target, bones kept (the procedural
+rig's legs, the scene projection's leg fix).
+
 IK (positions -> local rotations): the root rotation and spine3's (the two joints with several
 children) come from two-vector frames (hip across + spine1; collar across + neck), every other
 joint with a child gets the minimal swing taking its child's rest offset onto the observed bone;
@@ -199,3 +202,30 @@ def _inverse_kinematics_scan(joints, offsets):
     # Leaves keep the identity; spine3's local rotation is relative to its (now known) parent.
     local = local.at[..., _SPINE3, :, :].set(R.matmul(R.transpose(world[..., int(PARENTS[_SPINE3]), :, :]), spine3))
     return local[..., :NUM_JOINTS, :, :]
+
+
+def two_bone_ik(root: np.ndarray, target: np.ndarray, pole: np.ndarray, l1, l2):
+    """Analytic two-bone IK (numpy). root, target, pole (T, 3); bone lengths l1, l2 scalars or (T, 1)
+    -> (mid (T, 3), end (T, 3)).
+
+    The end reaches the target when it is within [|l1-l2|, l1+l2]; otherwise it stops at the
+    nearest reachable distance along the root->target line. The middle joint bends towards `pole`.
+    |mid - root| = l1 and |end - mid| = l2 exactly.
+    """
+    d = target - root
+    dist = np.linalg.norm(d, axis=-1, keepdims=True)
+    u = d / np.maximum(dist, 1e-12)
+    dist = np.clip(dist, np.abs(l1 - l2) + 1e-6, l1 + l2 - 1e-9)
+    v = pole - np.sum(pole * u, -1, keepdims=True) * u
+    vn = np.linalg.norm(v, axis=-1, keepdims=True)
+    # A pole along the bone line gives no bending plane: fall back to any perpendicular.
+    alt = np.cross(u, np.array([1.0, 0.0, 0.0]))
+    v = np.where(vn > 1e-6, v / np.maximum(vn, 1e-12), alt / np.maximum(np.linalg.norm(alt, axis=-1, keepdims=True), 1e-12))
+    cos_a = np.clip((l1 ** 2 + dist ** 2 - l2 ** 2) / (2 * l1 * dist), -1.0, 1.0)
+    sin_a = np.sqrt(1.0 - cos_a ** 2)
+    mid = root + l1 * (cos_a * u + sin_a * v)
+    end = root + dist * u
+    # Re-project the end so that |end - mid| is l2 to the last bit.
+    e = end - mid
+    end = mid + l2 * e / np.linalg.norm(e, axis=-1, keepdims=True)
+    return mid, end

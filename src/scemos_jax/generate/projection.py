@@ -33,13 +33,14 @@ import numpy as np
 import scipy.ndimage
 
 from scemos_jax.body.capsules import CAPSULE_NAMES, capsule_points
+from scemos_jax.kinematics import two_bone_ik
 from scemos_jax.skeleton import LEFT_FOOT, LEFT_HIP, PARENTS, PELVIS, RIGHT_FOOT, RIGHT_HIP
 
 VOXEL = 0.04  # m: the projection's field
 Y_RANGE = (-0.3 - VOXEL / 2, 2.4)  # voxel centres at ±VOXEL/2 about y = 0, so the floor's surface reads y = 0
 ITERATIONS = 25
 ROUNDS = 3
-MAX_SHIFT = 0.5  # m (validation rooms, open field: 0.3 m and 10 steps left 0.054 of frames colliding; 0.5 m and 25 steps 0.035; closed 0.013)
+MAX_SHIFT = 0.5  # m (validation rooms, colliding frames: open field 0.035; closed 0.013; 1.0 m: 0.0054 but farther than a step)
 SMOOTH_FRAMES = 2.0  # Gaussian sigma, frames
 SEATED_DROP = 0.55  # m: a pelvis less than this above its lower ankle sits, kneels or lies (standing: ~0.85)
 LEG_ITERATIONS = 10
@@ -91,22 +92,6 @@ def seated(joints: np.ndarray) -> np.ndarray:
     return joints[:, PELVIS, 1] - joints[:, [LEFT_FOOT[0], RIGHT_FOOT[0]], 1].min(axis=1) < SEATED_DROP
 
 
-def _two_bone(hip, knee, ankle, target):
-    """Knee and ankle positions (N, 3) that put the ankle at `target` (or as near as the leg
-    reaches), the hip fixed, both bone lengths kept and the knee bent the way it was."""
-    l1, l2 = np.linalg.norm(knee - hip, axis=1), np.linalg.norm(ankle - knee, axis=1)
-    reach = target - hip
-    d = np.linalg.norm(reach, axis=1)
-    u = reach / np.maximum(d, 1e-9)[:, None]
-    d = np.clip(d, np.abs(l1 - l2) + 1e-4, l1 + l2 - 1e-4)
-    along = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
-    across = np.sqrt(np.maximum(l1 ** 2 - along ** 2, 0.0))
-    pole = (knee - hip) - np.sum((knee - hip) * u, axis=1, keepdims=True) * u
-    pole /= np.maximum(np.linalg.norm(pole, axis=1, keepdims=True), 1e-9)
-    new_knee = hip + along[:, None] * u + across[:, None] * pole
-    return new_knee, hip + d[:, None] * u
-
-
 def leg_fix(joints: np.ndarray, sdf) -> np.ndarray:
     """(T, 22, 3) float64 metres to add to the knees, ankles and toes of `joints` (T, 22, 3) so that
     each lower leg leaves the solids it is in (the floor, a seat's front): each of LEG_ITERATIONS
@@ -121,16 +106,16 @@ def leg_fix(joints: np.ndarray, sdf) -> np.ndarray:
         for _ in range(LEG_ITERATIONS):
             pts, radii = capsule_points(out)
             pts, radii = pts[:, samples], radii[samples]  # (T, 10, 3)
-            t = len(pts)
-            moved = pts.reshape(-1, 3)
-            depth = np.maximum(radii[None] - sdf(moved).reshape(t, -1), 0.0)
-            inside = depth > 0
-            rows = inside.any(axis=1)
+            depth = np.maximum(radii[None] - sdf(pts.reshape(-1, 3)).reshape(len(pts), -1), 0.0)
+            rows = (depth > 0).any(axis=1)
             if not rows.any():
                 break
-            push = (depth[..., None] * _outward(sdf, moved).reshape(t, -1, 3)).sum(axis=1)
-            push = push[rows] / inside[rows].sum(axis=1)[:, None]
-            new_knee, new_ankle = _two_bone(out[rows, hip], out[rows, knee], out[rows, ankle], out[rows, ankle] + push)
+            depth, inside = depth[rows], depth[rows] > 0  # the gradient only where a leg is inside
+            push = (depth[..., None] * _outward(sdf, pts[rows].reshape(-1, 3)).reshape(*depth.shape, 3)).sum(axis=1)
+            push /= inside.sum(axis=1)[:, None]
+            h, k, a = out[rows, hip], out[rows, knee], out[rows, ankle]
+            new_knee, new_ankle = two_bone_ik(h, a + push, k - h, np.linalg.norm(k - h, axis=1, keepdims=True),
+                                              np.linalg.norm(a - k, axis=1, keepdims=True))
             out[rows, toe] += new_ankle - out[rows, ankle]
             out[rows, knee], out[rows, ankle] = new_knee, new_ankle
     return out - np.asarray(joints, np.float64)

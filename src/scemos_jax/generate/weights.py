@@ -39,6 +39,8 @@ MODELS = layout.MODELS
 A1_MODELS = (layout.TOKENIZER, layout.PLANNER, layout.REFINER)
 DTYPES = ("float16", "bfloat16", "float32")
 MAX_MB = 30.0  # the release ships in the repository: keep it small
+
+
 def sha256_file(path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:

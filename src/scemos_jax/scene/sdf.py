@@ -9,9 +9,10 @@ layers), so every solid of the scene counts — furniture, walls, the floor slab
 Outside the room: a column of the grid with no solid voxel at all has no floor under it (beyond
 the walls, in the margin), so a pelvis over it is outside the room. With `closed=True` the columns
 that cross no surface of the mesh at all are made solid at every level before the distances are
-taken (surfaces rather than solid voxels, so that a floor thinner than a voxel keeps its room open): a wall then has an inside and an
-outside (the room is the only free space), so a leg that went through a thin wall reads a gradient
-back into the room instead of two that cancel in the wall's middle.
+taken (surfaces rather than solid voxels, so that a floor thinner than a voxel keeps its room
+open): a wall then has an inside and an outside (the room is the only free space), so a leg that
+went through a thin wall reads a gradient back into the room instead of two that cancel in the
+wall's middle.
 
 Distance: scipy's exact Euclidean distance transform in both directions. For a free voxel, d_out
 is the distance to the nearest solid voxel centre; for a solid one, d_in the distance to the

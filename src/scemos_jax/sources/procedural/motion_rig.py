@@ -11,6 +11,7 @@ import dataclasses
 
 import numpy as np
 
+from scemos_jax.kinematics import two_bone_ik
 from scemos_jax.rotations import yaw_to_matrix
 from scemos_jax.sources.procedural.character import Character
 
@@ -71,32 +72,6 @@ def rot_x(angle: np.ndarray) -> np.ndarray:
 def body_frame(yaw: np.ndarray, pitch: np.ndarray) -> np.ndarray:
     """(T, 3, 3) pelvis frame: heading `yaw`, then tilted back by `pitch` (up -> backward)."""
     return yaw_to_matrix(yaw) @ rot_x(-pitch)
-
-
-def two_bone_ik(root: np.ndarray, target: np.ndarray, pole: np.ndarray, l1: float, l2: float):
-    """Analytic two-bone IK. root, target, pole (T, 3) -> (mid (T, 3), end (T, 3)).
-
-    The end reaches the target when it is within [|l1-l2|, l1+l2]; otherwise it stops at the
-    nearest reachable distance along the root->target line. The middle joint bends towards `pole`.
-    |mid - root| = l1 and |end - mid| = l2 exactly.
-    """
-    d = target - root
-    dist = np.linalg.norm(d, axis=-1, keepdims=True)
-    u = d / np.maximum(dist, 1e-12)
-    dist = np.clip(dist, abs(l1 - l2) + 1e-6, l1 + l2 - 1e-9)
-    v = pole - np.sum(pole * u, -1, keepdims=True) * u
-    vn = np.linalg.norm(v, axis=-1, keepdims=True)
-    # A pole along the bone line gives no bending plane: fall back to any perpendicular.
-    alt = np.cross(u, np.array([1.0, 0.0, 0.0]))
-    v = np.where(vn > 1e-6, v / np.maximum(vn, 1e-12), alt / np.maximum(np.linalg.norm(alt, axis=-1, keepdims=True), 1e-12))
-    cos_a = np.clip((l1 ** 2 + dist ** 2 - l2 ** 2) / (2 * l1 * dist), -1.0, 1.0)
-    sin_a = np.sqrt(1.0 - cos_a ** 2)
-    mid = root + l1 * (cos_a * u + sin_a * v)
-    end = root + dist * u
-    # Re-project the end so that |end - mid| is l2 to the last bit.
-    e = end - mid
-    end = mid + l2 * e / np.linalg.norm(e, axis=-1, keepdims=True)
-    return mid, end
 
 
 def _apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:
