@@ -148,3 +148,41 @@ def test_a_floor_thinner_than_a_voxel_keeps_the_closed_room_open():
     assert field(np.array([[2.0, 0.5, 2.0]]))[0] > 0.3
     body = _body(2.0, 2.0, 0.01)
     np.testing.assert_array_equal(projection.project(body, field), 0.0)
+
+
+def _facing_away(body, z_pelvis):
+    """The seated body mirrored in z about its pelvis: thighs toward -z."""
+    out = body.copy()
+    out[..., 2] = 2 * z_pelvis - out[..., 2]
+    return out
+
+
+def test_the_field_reads_the_surface_below_a_point(room):
+    field, _ = room
+    top = field.surface_below(np.array([[2.0, 0.8, 2.0], [0.8, 0.8, 0.8], [2.0, 0.3, 2.0], [50.0, 0.5, 50.0]]))
+    np.testing.assert_allclose(top[:2], [0.5, 0.0], atol=field.voxel / 2 + 1e-9)  # the box's top, the floor
+    assert abs(top[2] - 0.3) <= field.voxel / 2 + 1e-9  # inside the box: the top of the point's own voxel
+    assert top[3] == -np.inf  # off the grid
+
+
+def test_a_body_sitting_down_short_of_a_seat_slides_onto_it_and_one_on_it_stays(room):
+    field, _ = room
+    # the box's edge at z = 1.5 (top 0.5): a seated pelvis 0.25 m in front of it, 0.57 m over the floor
+    short = _facing_away(_seated_body(2.0, 1.25, ankle_y=0.08), 1.25)
+    standing = _body(2.0, 0.9, 0.0)
+    motion = np.concatenate([np.repeat(standing, 8, axis=0), np.repeat(short, 12, axis=0)])
+    offsets = projection.seat_offsets(motion, field)
+    assert (offsets[:, 1] == 0).all() and np.abs(offsets[:, 0]).max() < 1e-9
+    seated_z = offsets[8:, 2]
+    np.testing.assert_allclose(seated_z, seated_z[0])  # one offset for the stretch
+    assert 0.25 + projection.SEAT_MARGIN - 0.01 <= seated_z[0] <= 0.25 + projection.SEAT_MARGIN + field.voxel + 0.01
+    ramp = offsets[8 - projection.SEAT_RAMP:8, 2]
+    assert (np.diff(ramp) > 0).all() and 0 < ramp[0] < ramp[-1] < seated_z[0]  # faded in
+    np.testing.assert_array_equal(offsets[:8 - projection.SEAT_RAMP], 0.0)
+    moved = motion + projection.project(motion, field)
+    assert 1.5 + projection.SEAT_MARGIN - 0.01 <= moved[-1, skeleton.PELVIS, 2] <= 2.5  # over the seat
+    assert 0.5 <= moved[-1, skeleton.PELVIS, 1] <= 0.8
+    on_seat = _facing_away(_seated_body(2.0, 1.8, ankle_y=0.08), 1.8)  # pelvis 0.07 m over the top
+    np.testing.assert_array_equal(projection.seat_offsets(np.repeat(on_seat, 5, axis=0), field), 0.0)
+    on_floor = _seated_body(0.6, 0.6, ankle_y=0.08)  # nothing at seat height within reach
+    np.testing.assert_array_equal(projection.seat_offsets(np.repeat(on_floor, 5, axis=0), field), 0.0)

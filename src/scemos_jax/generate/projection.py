@@ -3,8 +3,12 @@
 The decoder reads a local height map but nothing stops its pose from sinking into the floor or
 into the seat it arrives at, and the planner's path can brush furniture; on the validation rooms
 two in five generated frames had the capsule body more than 5 cm inside a solid. `project` moves
-each frame's body out, in two parts:
+each frame's body out, in three parts:
 
+0. `seat_offsets`: a body that sits down with nothing under its pelvis (in front of the seat it
+   walked to, short of it) slides horizontally onto the nearest surface at seat height below the
+   pelvis within SEAT_RADIUS, one offset per seated stretch, faded in and out over SEAT_RAMP frames
+   (a sitting-down motion that ends 20–40 cm short of the seat is the commonest near miss);
 1. `root_offsets`, the whole body of each frame by one offset, the pose untouched:
    - the body is the capsule body of `body.capsules` (21 capsules, 5 samples each), the scene a
      signed distance field (`scene.sdf.VoxelSDF`, VOXEL metres: coarser than the evaluation's
@@ -43,6 +47,12 @@ ROUNDS = 3
 MAX_SHIFT = 0.5  # m (validation rooms, colliding frames: open field 0.035; closed 0.013; 1.0 m: 0.0054 but farther than a step)
 SMOOTH_FRAMES = 2.0  # Gaussian sigma, frames
 SEATED_DROP = 0.55  # m: a pelvis less than this above its lower ankle sits, kneels or lies (standing: ~0.85)
+SEAT_RADIUS = 0.5  # m: how far a seated pelvis with nothing under it looks for a seat
+SEAT_GAP = 0.3  # m: a seated pelvis farther than this above the surface under it is unsupported
+SEAT_BAND = (0.05, 0.45)  # m: a seat lies between these depths below the pelvis ...
+SEAT_ABOVE_FEET = 0.15  # m: ... and at least this far above the lower ankle (so not the floor)
+SEAT_MARGIN = 0.08  # m: the pelvis lands at least this far inside the seat's edge
+SEAT_RAMP = 5  # frames: the slide onto the seat fades in before the seated stretch and out after it
 LEG_ITERATIONS = 10
 LEGS = ((LEFT_HIP, LEFT_FOOT), (RIGHT_HIP, RIGHT_FOOT))  # (hip, (ankle, toe)); the knee is the ankle's parent
 # capsule samples of the lower legs (shins and feet): a seated body does not move for them
@@ -86,6 +96,54 @@ def root_offsets(joints: np.ndarray, sdf) -> np.ndarray:
     return shift
 
 
+def seat_offsets(joints: np.ndarray, sdf) -> np.ndarray:
+    """(T, 3) float64 metres (y 0) that move the seated stretches of `joints` (T, 22, 3) whose
+    pelvis has nothing under it (more than SEAT_GAP above the surface below it) onto the nearest
+    seat of `sdf` (a field with `surface_below`: scene.sdf.VoxelSDF): a surface SEAT_BAND below the
+    pelvis, SEAT_ABOVE_FEET above the lower ankle, SEAT_MARGIN inside its edge, within SEAT_RADIUS.
+    A stretch moves by the median over its frames (0 for a supported one): a body seated on its
+    seat is not moved for the frames in which it was still sitting down in front of it."""
+    joints = np.asarray(joints, np.float64)
+    t = len(joints)
+    out = np.zeros((t, 3))
+    frames = np.flatnonzero(seated(joints))
+    if not len(frames):
+        return out
+    cell = float(sdf.voxel)
+    r = int(np.ceil(SEAT_RADIUS / cell))
+    dz, dx = np.meshgrid(cell * np.arange(-r, r + 1), cell * np.arange(-r, r + 1), indexing="ij")
+    pelvis = joints[frames, PELVIS]
+    feet = joints[frames][:, [LEFT_FOOT[0], RIGHT_FOOT[0]], 1].min(axis=1)
+    grid = np.stack(np.broadcast_arrays(pelvis[:, None, None, 0] + dx, pelvis[:, None, None, 1],
+                                        pelvis[:, None, None, 2] + dz), -1)  # (F, n, n, 3) at pelvis height
+    depth = pelvis[:, 1, None, None] - sdf.surface_below(grid.reshape(-1, 3)).reshape(grid.shape[:3])
+    unsupported = depth[:, r, r] > SEAT_GAP
+    seat = ((depth >= SEAT_BAND[0]) & (depth <= SEAT_BAND[1])
+            & (pelvis[:, 1, None, None] - depth >= feet[:, None, None] + SEAT_ABOVE_FEET))
+    m = int(np.ceil(SEAT_MARGIN / cell))
+    yy, xx = np.mgrid[-m:m + 1, -m:m + 1]
+    seat = scipy.ndimage.binary_erosion(seat, structure=(np.hypot(yy, xx) <= m)[None], border_value=0)
+    distance = np.where(seat, np.hypot(dx, dz)[None], np.inf).reshape(len(frames), -1)
+    best = distance.argmin(axis=1)
+    # a supported frame wants no move; an unsupported one with no seat in reach has no say
+    found = ~unsupported | np.isfinite(distance[np.arange(len(frames)), best])
+    offset = np.stack([dx.reshape(-1)[best], dz.reshape(-1)[best]], 1) * unsupported[:, None]
+    weight = np.zeros(t)
+    for run in np.split(np.arange(len(frames)), np.flatnonzero(np.diff(frames) > 1) + 1):
+        if not found[run].any():
+            continue
+        move = np.median(offset[run][found[run]], axis=0)
+        if not move.any():
+            continue
+        lo, hi = frames[run[0]], frames[run[-1]]
+        span = np.arange(max(0, lo - SEAT_RAMP), min(t, hi + SEAT_RAMP + 1))
+        ramp = np.clip(1.0 - np.maximum(lo - span, span - hi) / (SEAT_RAMP + 1), 0.0, 1.0)
+        take = ramp > weight[span]
+        weight[span[take]] = ramp[take]
+        out[span[take]] = ramp[take, None] * np.array([move[0], 0.0, move[1]])
+    return out
+
+
 def seated(joints: np.ndarray) -> np.ndarray:
     """(T,) bool: frames whose pelvis is less than SEATED_DROP above its lower ankle."""
     joints = np.asarray(joints, np.float64)
@@ -122,10 +180,12 @@ def leg_fix(joints: np.ndarray, sdf) -> np.ndarray:
 
 
 def project(joints: np.ndarray, sdf) -> np.ndarray:
-    """(T, 22, 3) float64 metres the projection adds to each joint of `joints` (T, 22, 3): the
-    frame's root offset (`root_offsets`) on every joint, then the leg fix (`leg_fix`)."""
+    """(T, 22, 3) float64 metres the projection adds to each joint of `joints` (T, 22, 3): the slide
+    onto a seat (`seat_offsets`) and the frame's root offset (`root_offsets`) on every joint, then
+    the leg fix (`leg_fix`)."""
     joints = np.asarray(joints, np.float64)
-    moved = joints + root_offsets(joints, sdf)[:, None]
+    moved = joints + seat_offsets(joints, sdf)[:, None]
+    moved = moved + root_offsets(moved, sdf)[:, None]
     return moved + leg_fix(moved, sdf) - joints
 
 

@@ -106,6 +106,20 @@ class VoxelSDF:
         idx = ((p - self.origin) / self.voxel).T
         return scipy.ndimage.map_coordinates(self.sdf, idx, order=1, mode="nearest").astype(np.float64)
 
+    def surface_below(self, points: np.ndarray) -> np.ndarray:
+        """(N,) y metres of the top of the highest solid voxel at or below each point (N, 3) in its
+        column; -inf where the column has none below it, or off the grid."""
+        if not hasattr(self, "_top_index"):  # per cell: the highest solid index at or below it (-1: none)
+            iy = np.arange(self.occupied.shape[1], dtype=np.int16)[None, :, None]
+            self._top_index = np.maximum.accumulate(np.where(self.occupied, iy, np.int16(-1)), axis=1)
+        p = np.asarray(points, np.float64).reshape(-1, 3)
+        idx = np.floor((p - self.origin) / self.voxel + 0.5).astype(np.int64)
+        shape = np.array(self.occupied.shape)
+        on_grid = ((idx >= 0) & (idx < shape)).all(axis=1)
+        top = np.full(len(p), -1, np.int64)
+        top[on_grid] = self._top_index[idx[on_grid, 0], idx[on_grid, 1], idx[on_grid, 2]]
+        return np.where(top >= 0, self.origin[1] + self.voxel * (top + 0.5), -np.inf)
+
     def outside(self, xz: np.ndarray) -> np.ndarray:
         """(N,) bool: points xz (N, 2) outside the room: no solid anywhere in their column (no floor
         under them), or off the grid."""
