@@ -47,8 +47,8 @@ class GeneratedMotion:
     goals: (c, 2) world (x, z) metres of the goal a goal-input planner was given at each of its c
     BEV captures, goal_frames: (c,) the model frame each capture began at (both empty otherwise);
     shift / unrefined_shift: (T, 22, 3) metres the scene projection added to each joint of `joints` /
-    `unrefined_joints` (generate/projection.py: one root offset per frame on every joint, plus the
-    leg fix at knees, ankles and toes; zeros without it): `features` are those of `joints - shift`."""
+    `unrefined_joints` (generate/projection.py: the seat slide and one root offset per frame on
+    every joint, plus the leg fix at knees, ankles and toes; zeros without it): `features` are those of `joints - shift`."""
 
     joints: np.ndarray
     fps: float
