@@ -113,7 +113,7 @@ def seat_offsets(joints: np.ndarray, sdf) -> np.ndarray:
     r = int(np.ceil(SEAT_RADIUS / cell))
     dz, dx = np.meshgrid(cell * np.arange(-r, r + 1), cell * np.arange(-r, r + 1), indexing="ij")
     pelvis = joints[frames, PELVIS]
-    feet = joints[frames][:, [LEFT_FOOT[0], RIGHT_FOOT[0]], 1].min(axis=1)
+    feet = _lower_ankle(joints[frames])
     grid = np.stack(np.broadcast_arrays(pelvis[:, None, None, 0] + dx, pelvis[:, None, None, 1],
                                         pelvis[:, None, None, 2] + dz), -1)  # (F, n, n, 3) at pelvis height
     depth = pelvis[:, 1, None, None] - sdf.surface_below(grid.reshape(-1, 3)).reshape(grid.shape[:3])
@@ -144,10 +144,15 @@ def seat_offsets(joints: np.ndarray, sdf) -> np.ndarray:
     return out
 
 
+def _lower_ankle(joints: np.ndarray) -> np.ndarray:
+    """(T,) y of the lower ankle of each frame of `joints` (T, 22, 3)."""
+    return joints[:, [LEFT_FOOT[0], RIGHT_FOOT[0]], 1].min(axis=1)
+
+
 def seated(joints: np.ndarray) -> np.ndarray:
     """(T,) bool: frames whose pelvis is less than SEATED_DROP above its lower ankle."""
     joints = np.asarray(joints, np.float64)
-    return joints[:, PELVIS, 1] - joints[:, [LEFT_FOOT[0], RIGHT_FOOT[0]], 1].min(axis=1) < SEATED_DROP
+    return joints[:, PELVIS, 1] - _lower_ankle(joints) < SEATED_DROP
 
 
 def leg_fix(joints: np.ndarray, sdf) -> np.ndarray:
