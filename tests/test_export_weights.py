@@ -168,6 +168,34 @@ def test_a1_baseline_exports_with_its_flag(workdir, tmp_path):
     assert all(jax.tree.leaves(close)) and got.weights == str((tmp_path / "out").resolve())
 
 
+def test_a1_baseline_carries_over_from_an_earlier_export(workdir, tmp_path, tiny_dataset):
+    import shutil
+
+    w = tmp_path / "W"
+    shutil.copytree(workdir, w)
+    gw.write_tiny_workdir(w / "baselines" / "a1", data_root=tiny_dataset)  # a baseline of the same data
+    assert _export(w, tmp_path / "old", "--a1") == 0
+    with pytest.raises(SystemExit):
+        _export(workdir, tmp_path / "both", "--a1", "--a1-from", str(tmp_path / "old"))
+    assert _export(workdir, tmp_path / "new", "--a1-from", str(tmp_path / "old")) == 0
+    old = json.loads((tmp_path / "old" / "weights.json").read_text())
+    new = json.loads((tmp_path / "new" / "weights.json").read_text())
+    a1 = {rel for rel in old["files"] if rel.startswith("a1/")}
+    assert a1 and {rel: new["files"][rel] for rel in a1} == {rel: old["files"][rel] for rel in a1}
+    assert new["a1"] and new["a1_source"] == {k: old[k] for k in ("workdir", "command", "commit")}
+    load_exported(tmp_path / "new", part="a1", text_encoder=gw.HashedTextEncoder())
+    # carried over again, it still names where the baseline was trained
+    assert _export(workdir, tmp_path / "newer", "--a1-from", str(tmp_path / "new")) == 0
+    assert json.loads((tmp_path / "newer" / "weights.json").read_text())["a1_source"] == new["a1_source"]
+    assert _export(workdir, tmp_path / "none", "--a1-from", str(tmp_path / "new"), "--dtype", "float32") == 0
+    assert _export(workdir, tmp_path / "x", "--a1-from", str(tmp_path / "none" / "..")) == 2  # not an export
+    no_a1 = tmp_path / "plain"
+    assert _export(workdir, no_a1) == 0
+    assert _export(workdir, tmp_path / "y", "--a1-from", str(no_a1)) == 2
+    with pytest.raises(DataError, match="a baseline compares only on the same data"):
+        weights.a1_files(tmp_path / "old", {"root": "elsewhere", "identity": "0" * 16})
+
+
 def test_weights_by_name_resolve_to_the_shipped_release(exported, monkeypatch, tmp_path):
     import shutil
 

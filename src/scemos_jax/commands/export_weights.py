@@ -21,7 +21,11 @@ def add_arguments(parser) -> None:
                         help="each model's newest checkpoint, or its best by validation loss")
     parser.add_argument("--dtype", choices=DTYPES, default="float16",
                         help="storage type of the floating weights (default float16; read back as float32)")
-    parser.add_argument("--a1", action="store_true", help="also export the A1 baseline (W/baselines/a1)")
+    a1 = parser.add_mutually_exclusive_group()
+    a1.add_argument("--a1", action="store_true", help="also export the A1 baseline (W/baselines/a1)")
+    a1.add_argument("--a1-from", metavar="EXPORT",
+                    help="carry the A1 baseline over from an earlier export (a folder or a shipped release "
+                         "name), checked against its manifest, instead of training it again")
     parser.add_argument("--max-mb", type=float, default=MAX_MB,
                         help=f"refuse an export larger than this in all (default {MAX_MB:g} MB)")
     parser.add_argument("--overwrite", action="store_true", help="replace an earlier export in DIR")
@@ -56,15 +60,19 @@ def run(args) -> int:
         raise ScemosError(f"--max-mb must be positive, got {args.max_mb}")
     previous = _check_out(args.out, args.workdir, args.overwrite)
     check_writable(args.out)  # before reading every model
-    files = weights.export_payload(args.workdir, which=args.checkpoint, dtype=args.dtype, with_a1=args.a1)
+    # read into memory before anything is written, so --a1-from may name the export being replaced
+    a1_from = weights.resolve(args.a1_from) if args.a1_from else None
+    files = weights.export_payload(args.workdir, which=args.checkpoint, dtype=args.dtype, with_a1=args.a1,
+                                   a1_from=a1_from)
     total = sum(len(d) for d in files.values())
     if total > args.max_mb * 1e6:
         raise ScemosError(f"--out {args.out}: the export would be {total / 1e6:.1f} MB, above --max-mb "
                           f"{args.max_mb:g}; nothing written (a smaller --dtype, or a larger --max-mb)")
     command = ["scemos", NAME, "--workdir", args.workdir, "--out", args.out, "--checkpoint", args.checkpoint,
-               "--dtype", args.dtype] + (["--a1"] if args.a1 else [])
+               "--dtype", args.dtype] + (["--a1"] if args.a1 else []) \
+        + (["--a1-from", str(a1_from)] if a1_from is not None else [])
     info = weights.manifest(files, workdir=args.workdir, which=args.checkpoint, dtype=args.dtype,
-                            command=" ".join(shlex.quote(str(a)) for a in command))
+                            command=" ".join(shlex.quote(str(a)) for a in command), a1_from=a1_from)
     os.makedirs(args.out, exist_ok=True)
     with folder_safety.folder_lock(args.out):
         weights.write_export(args.out, files, info, previous)

@@ -97,9 +97,11 @@ def _code_motion(train_dir: pathlib.Path, which: str, config) -> list | None:
     return None if table is None else np.round(table.astype(np.float64), 4).tolist()
 
 
-def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", with_a1: bool = False) -> dict:
+def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", with_a1: bool = False,
+                   a1_from=None) -> dict:
     """{relative path: bytes} of the export of pipeline workdir W (layout above), without the
-    manifest. Each model is read through train.checkpoint.restore_model."""
+    manifest. Each model is read through train.checkpoint.restore_model. `a1_from`: an earlier
+    export whose A1 baseline is carried over as it is (`a1_files`) instead of W's."""
     from scemos_jax import configs
     from scemos_jax.train.checkpoint import checkpoint_identity, restore_model
 
@@ -129,19 +131,42 @@ def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", wi
             raise DataError(f"{path}: missing (the normalisation statistics generation needs)")
         files[rel] = path.read_bytes()
     files[PIPELINE] = (w / layout.CONFIG).read_bytes()
+    if a1_from is not None:
+        files.update(a1_files(a1_from, json.loads(files[f"{layout.TOKENIZER}.json"])["dataset"]))
     return files
 
 
-def manifest(files: dict[str, bytes], *, workdir, which: str, dtype: str, command: str) -> dict:
-    """weights.json of an export: `command` the command line that made it."""
+def a1_files(folder, dataset: dict) -> dict:
+    """{relative path: bytes} of the A1 baseline of the export `folder`, each file checked against its
+    manifest: a baseline kept across a release whose main models changed. Refused when that export
+    has no A1, or when its A1 trained on another dataset than `dataset` ({"root", "identity"})."""
+    source = Export(folder)
+    rels = sorted(rel for rel in source.info.get("files", {}) if rel.startswith(f"{A1}/"))
+    if f"{A1}/{layout.PLANNER}.json" not in rels:
+        raise DataError(f"{source.folder / MANIFEST}: lists no A1 baseline ({A1}/...) to carry over")
+    theirs = json.loads(source.read(f"{A1}/{layout.TOKENIZER}.json")).get("dataset", {})
+    if theirs.get("identity") != dataset.get("identity"):
+        raise DataError(f"{source.folder / A1}: trained on dataset {theirs.get('root')!r} (identity "
+                        f"{theirs.get('identity')}), the workdir's models on {dataset.get('root')!r} "
+                        f"(identity {dataset.get('identity')}); a baseline compares only on the same data")
+    return {rel: source.read(rel) for rel in rels}
+
+
+def manifest(files: dict[str, bytes], *, workdir, which: str, dtype: str, command: str, a1_from=None) -> dict:
+    """weights.json of an export: `command` the command line that made it; with `a1_from` (the
+    export its A1 came from) also "a1_source", where that A1 was first exported."""
     from scemos_jax.provenance import git_commit
 
-    return {"format": FORMAT, "version": VERSION, "dtype": dtype, "checkpoint": which,
+    info = {"format": FORMAT, "version": VERSION, "dtype": dtype, "checkpoint": which,
             "workdir": str(pathlib.Path(workdir).resolve()), "a1": f"{A1}/{layout.PLANNER}.json" in files,
             "files": {rel: {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
                       for rel, data in sorted(files.items())},
             "total_bytes": sum(len(d) for d in files.values()),
             "command": command, "commit": git_commit()}
+    if a1_from is not None:
+        source = Export(a1_from).info
+        info["a1_source"] = source.get("a1_source") or {key: source.get(key) for key in ("workdir", "command", "commit")}
+    return info
 
 
 def is_export(folder) -> bool:
