@@ -158,33 +158,6 @@ def test_with_steering_the_decoded_root_is_kept_and_the_evaluation_scores_both(m
 
 
 
-def test_a_body_sent_to_a_seat_or_bed_may_end_only_once_it_sits():
-    goal = np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]])
-    point = np.array([[1.0, 1.6], [1.0, 1.6], [1.0, 1.0]])  # the last goal is walked onto: no approach point
-    height = np.array([0.92, 0.55, 0.92])  # standing, seated, standing
-    np.testing.assert_array_equal(steering.end_allowed(height, goal, point), [False, True, True])
-
-
-def test_the_loop_holds_end_only_for_a_motion_led_to_an_approach_point(models, monkeypatch):
-    _, table = models
-    calls = []
-
-    def spy(height, goal, point):
-        calls.append((np.array(height), np.array(point) - np.array(goal)))
-        return np.zeros(len(height), bool)  # never: the motion runs its whole budget
-
-    monkeypatch.setattr(steering, "end_allowed", spy)
-    seat = floor(boxes=[(6.0, 4.0, 0.25, 0.45)])  # a seat block 0.45 m high under the goal, floor around it
-    kw = dict(frames=24, seed=0, cfg_scale=2.0, greedy=True, refine=False, goal_targets=np.array([[6.0, 4.0]]), steer=5.0)
-    [held] = generate(table, [seat], ["sit on the sofa"], np.array([[2.0, 4.0]]), [0.0], **kw)
-    assert len(held.tokens) == 24 // 4 and calls
-    assert np.isfinite(calls[-1][0]).all() and np.hypot(*calls[-1][1].T) > 0  # the decoded root height, an approach point
-    n = len(calls)
-    generate(table, [seat], ["sit on the sofa"], np.array([[2.0, 4.0]]), [0.0], hold_end=False, **kw)
-    generate(table, [seat], ["sit on the sofa"], np.array([[2.0, 4.0]]), [0.0], approach=False, **kw)
-    assert len(calls) == n  # neither asks
-
-
 def write_tokens(w: pathlib.Path) -> None:
     """A tokens folder for W's tokenizer as `scemos tokenize` writes it: code 3 steps 0.4 m forward,
     code 5 turns 0.2 rad, code 7 only in a test sequence (which must be left out)."""

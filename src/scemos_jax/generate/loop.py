@@ -29,9 +29,7 @@ of the current pose (generate/goals.py): its goal head's reading of that capture
 the world target of `goal_targets` (B, 2) (the oracle row); the conditional rows carry it, the
 unconditional rows drop it with the BEV. Each capture's goal is recorded in world (x, z).
 With `Request.steer` > 0 every token's guided logits get generate/steering.py's bias toward the
-latest capture's goal (the models' code_motion table) before sampling; with its approach point too
-(`approach`), `hold_end` keeps END from a motion whose goal is a seat or a bed while it still
-stands (steering.end_allowed).
+latest capture's goal (the models' code_motion table) before sampling.
 
 Evaluation ablations only (`Forcing`): `map_poses` (B, N, 3) samples token t's map at given
 (x, z, yaw) poses (ground-truth geometry) instead of the generated root; `tokens` (B, N) replace the
@@ -55,7 +53,7 @@ from scemos_jax.errors import ScemosError
 from scemos_jax.generate import decoder_steps, goals, planner_steps, steering
 from scemos_jax.generate.sampling import Sampling, mask_end, sample_tokens
 from scemos_jax.models.planner import special_ids
-from scemos_jax.motion.layout import FEATURE_DIM, ROOT_HEIGHT
+from scemos_jax.motion.layout import FEATURE_DIM
 from scemos_jax.motion.origin import MotionOrigin
 from scemos_jax.motion.trajectory import decode_host
 
@@ -97,7 +95,6 @@ class Request:
     goal_targets: np.ndarray | None = None
     steer: float = 0.0
     approach: bool = True
-    hold_end: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,7 +135,6 @@ class _Progress:
     step_index: int = 0
     goal_world: np.ndarray | None = None  # (B, 2) the latest capture's goal
     steer_world: np.ndarray | None = None  # (B, 2) where steering leads: the goal or its approach point
-    height: np.ndarray | None = None  # (B,) the root's world y at the last decoded frame (inf before one)
 
 
 def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -257,8 +253,7 @@ class RecursiveLoop:
         st = _Progress(pose=np.concatenate([np.asarray(request.starts, np.float64),
                                             np.asarray(request.yaws, np.float64)[:, None]], axis=1),
                        pending=np.zeros((b, 3)), dec=jax.tree_util.tree_map(jnp.copy, self._dec0),  # the step donates it
-                       used=np.zeros(b, np.int64), height=np.full(b, np.inf),
-                       **{f: [[] for _ in range(b)] for f in _PER_MOTION})
+                       used=np.zeros(b, np.int64), **{f: [[] for _ in range(b)] for f in _PER_MOTION})
         timing = dict.fromkeys(("token_loop_s", "heightmap_s", "bev_render_s", "bev_encode_s"), 0.0)
         key = jax.random.PRNGKey(int(request.seed))
         bar = tqdm(total=n, desc="generate (token steps)", disable=not progress, leave=False)
@@ -275,8 +270,6 @@ class RecursiveLoop:
                     if not active.any():
                         break
                     allow_end = np.full(b, bool(request.stop_at_end)) & (instr_used >= 1)
-                    if request.hold_end and request.approach and st.steer_world is not None:  # not standing by its seat
-                        allow_end &= steering.end_allowed(st.height, st.goal_world, st.steer_world)
                     logits, pstate, emit = self._step(st, logits, pstate, active, allow_end, key, request, sensors,
                                                       forcing, timing)
                     ended |= active & ~emit
@@ -370,9 +363,7 @@ class RecursiveLoop:
         token, frames, emit = jax.device_get((token, frames, emit))
         frames = frames.astype(np.float64)
         st.step_index += 1
-        world = frames * self._std + self._mean
-        new_pose, new_pending = integrate(st.pose, st.pending, world, self.m.fps)
-        st.height = np.where(emit, world[:, -1, ROOT_HEIGHT.start], st.height)
+        new_pose, new_pending = integrate(st.pose, st.pending, frames * self._std + self._mean, self.m.fps)
         for i in np.flatnonzero(emit):
             st.history[i].append(int(token[i]))
             st.feats[i].append(frames[i])

@@ -24,11 +24,6 @@ does to the root:
   the strict rule; led to the floor beside it first, 11 of 22; on the test rooms no change, 21
   against 22 of 84; BENCHMARKS.md, "Approach point and scene projection").
 
-- `end_allowed`: a motion sent to a seat or a bed (its approach point is not its goal) may not end
-  while it still stands (root higher than SEATED_ROOT): the planner otherwise often chose END
-  standing at the seat's edge (seed-1 world, train split: 12 of 78 sit motions), and held on it
-  sits down there instead.
-
 strength 0 is the planner alone. The goal is the world (x, z) the loop gave at the latest capture.
 """
 
@@ -49,7 +44,6 @@ STEP = 0.3  # m: a surface under the goal higher than this is sat or lain on fro
 FLOOR = 0.05  # m: a map cell this low is floor
 SWITCH = 0.3  # m: steer at the goal once the body is no farther from it than its approach point is, plus this
 CLEARANCE = 0.2  # m: floor free of anything higher this far around a standing point (the body's radius)
-SEATED_ROOT = 0.75  # m: a root lower than this above y = 0 sits or lies (standing: about 0.9)
 
 
 def code_motion(codes: np.ndarray, root: np.ndarray, fps: float, codebook_size: int) -> np.ndarray:
@@ -130,10 +124,3 @@ def logit_bias(pose: np.ndarray, goal: np.ndarray, table: np.ndarray, strength: 
         near |= np.hypot(*body_from_world(pose, np.asarray(also_near, np.float64)).T) <= NEAR
     bias = np.where(near[:, None], 0.0, float(strength) * saved / float(token_seconds))
     return np.concatenate([bias, np.zeros((b, 1))], axis=1).astype(np.float32)
-
-
-def end_allowed(height: np.ndarray, goal: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """(B,) bool: may each motion end now? Not while one whose goal (B, 2) is sat or lain on from its
-    approach point (B, 2) elsewhere still stands: its root's world height (B,) at SEATED_ROOT or more."""
-    raised = np.hypot(*(np.asarray(point, np.float64) - np.asarray(goal, np.float64)).T) > 0.0
-    return ~raised | (np.asarray(height, np.float64) < SEATED_ROOT)
