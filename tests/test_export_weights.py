@@ -193,7 +193,7 @@ def test_a1_baseline_carries_over_from_an_earlier_export(workdir, tmp_path, tiny
     assert _export(workdir, no_a1) == 0
     assert _export(workdir, tmp_path / "y", "--a1-from", str(no_a1)) == 2
     with pytest.raises(DataError, match="a baseline compares only on the same data"):
-        weights.a1_files(tmp_path / "old", {"root": "elsewhere", "identity": "0" * 16})
+        weights.a1_files(weights.Export(tmp_path / "old"), {"root": "elsewhere", "identity": "0" * 16})
 
 
 def test_weights_by_name_resolve_to_the_shipped_release(exported, monkeypatch, tmp_path):

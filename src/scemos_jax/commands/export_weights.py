@@ -61,7 +61,7 @@ def run(args) -> int:
     previous = _check_out(args.out, args.workdir, args.overwrite)
     check_writable(args.out)  # before reading every model
     # read into memory before anything is written, so --a1-from may name the export being replaced
-    a1_from = weights.resolve(args.a1_from) if args.a1_from else None
+    a1_from = weights.Export(weights.resolve(args.a1_from)) if args.a1_from else None
     files = weights.export_payload(args.workdir, which=args.checkpoint, dtype=args.dtype, with_a1=args.a1,
                                    a1_from=a1_from)
     total = sum(len(d) for d in files.values())
@@ -70,7 +70,7 @@ def run(args) -> int:
                           f"{args.max_mb:g}; nothing written (a smaller --dtype, or a larger --max-mb)")
     command = ["scemos", NAME, "--workdir", args.workdir, "--out", args.out, "--checkpoint", args.checkpoint,
                "--dtype", args.dtype] + (["--a1"] if args.a1 else []) \
-        + (["--a1-from", str(a1_from)] if a1_from is not None else [])
+        + (["--a1-from", str(a1_from.folder)] if a1_from is not None else [])
     info = weights.manifest(files, workdir=args.workdir, which=args.checkpoint, dtype=args.dtype,
                             command=" ".join(shlex.quote(str(a)) for a in command), a1_from=a1_from)
     os.makedirs(args.out, exist_ok=True)

@@ -101,7 +101,7 @@ def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", wi
                    a1_from=None) -> dict:
     """{relative path: bytes} of the export of pipeline workdir W (layout above), without the
     manifest. Each model is read through train.checkpoint.restore_model. `a1_from`: an earlier
-    export whose A1 baseline is carried over as it is (`a1_files`) instead of W's."""
+    export (an `Export`) whose A1 baseline is carried over as it is (`a1_files`) instead of W's."""
     from scemos_jax import configs
     from scemos_jax.train.checkpoint import checkpoint_identity, restore_model
 
@@ -136,11 +136,10 @@ def export_payload(workdir, *, which: str = "latest", dtype: str = "float16", wi
     return files
 
 
-def a1_files(folder, dataset: dict) -> dict:
-    """{relative path: bytes} of the A1 baseline of the export `folder`, each file checked against its
+def a1_files(source: "Export", dataset: dict) -> dict:
+    """{relative path: bytes} of the A1 baseline of the export `source`, each file checked against its
     manifest: a baseline kept across a release whose main models changed. Refused when that export
     has no A1, or when its A1 trained on another dataset than `dataset` ({"root", "identity"})."""
-    source = Export(folder)
     rels = sorted(rel for rel in source.info.get("files", {}) if rel.startswith(f"{A1}/"))
     if f"{A1}/{layout.PLANNER}.json" not in rels:
         raise DataError(f"{source.folder / MANIFEST}: lists no A1 baseline ({A1}/...) to carry over")
@@ -154,7 +153,7 @@ def a1_files(folder, dataset: dict) -> dict:
 
 def manifest(files: dict[str, bytes], *, workdir, which: str, dtype: str, command: str, a1_from=None) -> dict:
     """weights.json of an export: `command` the command line that made it; with `a1_from` (the
-    export its A1 came from) also "a1_source", where that A1 was first exported."""
+    `Export` its A1 came from) also "a1_source", where that A1 was first exported."""
     from scemos_jax.provenance import git_commit
 
     info = {"format": FORMAT, "version": VERSION, "dtype": dtype, "checkpoint": which,
@@ -164,7 +163,7 @@ def manifest(files: dict[str, bytes], *, workdir, which: str, dtype: str, comman
             "total_bytes": sum(len(d) for d in files.values()),
             "command": command, "commit": git_commit()}
     if a1_from is not None:
-        source = Export(a1_from).info
+        source = a1_from.info
         info["a1_source"] = source.get("a1_source") or {key: source.get(key) for key in ("workdir", "command", "commit")}
     return info
 
