@@ -92,6 +92,7 @@ def get_config(arg=None):
     # (read off the variant's planner: overriding model.goal_input=false needs --config.generate.steer=0 too)
     c.generate.steer = 5.0 if bool(c.planner.model.get("goal_input", False)) else 0.0
     c.generate.approach = True  # steer a seat or bed goal to the floor beside it (generate/steering.py)
+    c.generate.settle = True  # end the instruction once the body sits or lies still on that seat or bed (same file)
     c.generate.project = True  # move each frame's body out of the solids it is in (generate/projection.py)
 
     c.evaluate = ml_collections.ConfigDict()

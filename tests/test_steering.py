@@ -93,6 +93,53 @@ def test_no_bias_near_the_goal_even_while_steering_toward_its_approach_point():
     assert not steering.logit_bias(pose, far_point, TABLE, 1.0, 0.4, also_near=np.array([[0.1, 0.1]])).any()
 
 
+def _seated_token(root_y: float, ankle_below: float, sink: float = 0.0, frames: int = 4) -> np.ndarray:
+    """(1, frames, 263) SI features: the root at root_y (sinking by `sink` over the token), both
+    ankles `ankle_below` m under it."""
+    from scemos_jax.motion.layout import FEATURE_DIM, RIC, ROOT_HEIGHT
+    from scemos_jax.skeleton import LEFT_FOOT, RIGHT_FOOT
+
+    f = np.zeros((1, frames, FEATURE_DIM))
+    f[0, :, ROOT_HEIGHT.start] = root_y - np.linspace(0.0, sink, frames)
+    for ankle in (LEFT_FOOT[0], RIGHT_FOOT[0]):
+        f[0, :, RIC.start + 3 * (ankle - 1) + 1] = -ankle_below
+    return f
+
+
+def test_a_body_sitting_still_on_a_raised_surface_at_its_goal_has_settled():
+    goal, at_goal, yes = np.zeros((1, 2)), np.array([[0.1, 0.2, 0.0]]), np.array([True])
+
+    def settled(frames, surface=0.45, pose=at_goal, raised=yes):
+        return bool(steering.settled(frames, np.array([surface]), pose, goal, raised)[0])
+
+    seated = _seated_token(0.60, 0.50)  # pelvis 0.15 m above a 0.45 m seat, feet on the floor
+    assert settled(seated)
+    assert not settled(_seated_token(0.95, 0.88))  # standing (on the seat, even)
+    assert not settled(seated, surface=0.1)  # on a step or the floor, not a seat
+    assert not settled(seated, surface=0.2)  # the pelvis 0.4 m above what is under it
+    assert not settled(_seated_token(0.60, 0.50, sink=0.1))  # still sitting down
+    assert not settled(seated, pose=np.array([[0.0, steering.ARRIVED + 0.1, 0.0]]))  # on another seat
+    assert not settled(seated, raised=np.array([False]))  # a goal on the floor: steering did not lead it there
+
+
+def test_a_settled_motion_ends_its_instruction_and_the_others_go_on_as_they_were(models, monkeypatch):
+    _, table = models
+    scenes, starts = [floor(), floor()], np.array([[4.0, 4.0], [3.0, 3.0]])
+    kw = dict(frames=80, seed=0, cfg_scale=2.0, greedy=True, refine=False, steer=1e-3,
+              goal_targets=np.array([[6.0, 4.0], [3.0, 6.0]]))
+    texts = ["sit on the sofa", "walk to the sofa"]
+    free = generate(table, scenes, texts, starts, [0.0, 0.0], settle=False, **kw)
+    # motion 0 counts as settled from its first token on: the loop ends it after SETTLE_TOKENS tokens
+    monkeypatch.setattr(steering, "settled", lambda frames, *a: np.array([True, False])[:len(frames)])
+    ended = generate(table, scenes, texts, starts, [0.0, 0.0], **kw)
+    assert len(ended[0].tokens) == steering.SETTLE_TOKENS < len(free[0].tokens)
+    np.testing.assert_array_equal(ended[0].tokens, free[0].tokens[:steering.SETTLE_TOKENS])
+    # the other motion's context is not cut to the ended one's few tokens at the next BEV capture
+    np.testing.assert_array_equal(ended[1].tokens, free[1].tokens)
+    again = generate(table, scenes, texts, starts, [0.0, 0.0], settle=False, **kw)
+    np.testing.assert_array_equal(again[0].tokens, free[0].tokens)  # the switch turns it off
+
+
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
     w = gw.write_tiny_workdir(tmp_path_factory.mktemp("steer") / "W", planner_overrides=gw.GOAL_PLANNER)

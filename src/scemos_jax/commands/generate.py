@@ -59,6 +59,9 @@ def add_arguments(parser) -> None:
                         help="goal steering's strength: 0 lets the planner alone choose every token (default: 5 for "
                              "a planner with a goal input whose models carry the code motion table, else 0; "
                              "docs/generation.md)")
+    parser.add_argument("--no-settle", action="store_true",
+                        help="let the planner alone end an instruction (default: it ends once the body sits or lies "
+                             "still on the seat or bed it was led to; docs/generation.md)")
     parser.add_argument("--no-project", action="store_true",
                         help="keep the decoded body where it is (default: each frame's body is moved out of the "
                              "solids it is in, by at most 0.5 m; docs/generation.md)")
@@ -162,7 +165,7 @@ def run(args) -> int:
                         None if yaw is None else [yaw], frames=args.frames, cfg_scale=args.cfg_scale, seed=args.seed,
                         temperature=args.temperature, top_k=args.top_k, bev_every=args.bev_every,
                         goal_targets=None if goal is None else [goal], steer=args.steer,
-                        project=not args.no_project, progress=True)
+                        settle=not args.no_settle, project=not args.no_project, progress=True)
     motion.scene_id = scene_id
     name = f"{scene_id}_seed{args.seed}"
     written = write_outputs(motion, args.out, name, out_fps=args.out_fps, scene=scene, video=not args.no_video,

@@ -131,7 +131,8 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
                       cfg_scale=float(gen_cfg.cfg_scale), temperature=float(gen_cfg.temperature),
                       top_k=int(gen_cfg.top_k), greedy=bool(gen_cfg.greedy),
                       bev_every=int(gen_cfg.bev_every) or None, steer=steer,
-                      approach=bool(gen_cfg.get("approach", True)), project=bool(gen_cfg.get("project", True)),
+                      approach=bool(gen_cfg.get("approach", True)), settle=bool(gen_cfg.get("settle", True)),
+                      project=bool(gen_cfg.get("project", True)),
                       refine=True if other_root is not None else refined_first)
         ablations = {}
         if bev_scenes is not None:

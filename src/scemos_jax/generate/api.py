@@ -186,7 +186,8 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
              frames: int = 80, cfg_scale: float | None = None, seed: int = 0, temperature: float | None = None,
              top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
              stop_at_end: bool = True, refine: bool | None = None, goal_targets: Any = None, steer: float | None = None,
-             approach: bool = True, project: bool = True, progress: bool = False, ablations: Ablations | None = None) -> list[GeneratedMotion]:
+             approach: bool = True, settle: bool = True, project: bool = True, progress: bool = False,
+             ablations: Ablations | None = None) -> list[GeneratedMotion]:
     """Generate one motion per scene (B = len(scenes)) in one batched loop.
 
     texts: a string, a list of B strings, or B lists of chained instructions. starts: (B, 2) world
@@ -200,7 +201,8 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     oracle goal" row of the evaluation; generate/goals.py). steer: goal steering's strength
     (generate/steering.py; 0 is the planner alone; None: steering.DEFAULT_STRENGTH where the planner
     has a goal input and the models carry the code motion table, else 0); approach: steer a goal on
-    a seat or bed toward the floor beside it first (steering.approach_point). project: the scene
+    a seat or bed toward the floor beside it first (steering.approach_point); settle: end the
+    instruction of a motion once it sits or lies still there (steering.settled). project: the scene
     projection moves each frame's body out of the solids it is in (generate/projection.py). ablations: the
     evaluation's and the benchmarks' switches (`Ablations`).
     """
@@ -269,7 +271,7 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     try:
         request = Request(texts=encoded, starts=start_xz, yaws=start_yaw, n_tokens=n_tokens, seed=seed,
                           sampling=sampling, stop_at_end=stop_at_end, goal_targets=targets, steer=float(steer),
-                          approach=bool(approach))
+                          approach=bool(approach), settle=bool(settle))
         sensors = Sensors(heights=heights, encode_bev=encode_bev,
                           render_bev=lambda i, xz, yaw: renderers.render(bev_of[i], xz, yaw, seed=BEV_SEED))
         forcing = Forcing(map_poses=None if scene_source == "generated" else np.asarray(ground_truth_poses, np.float64),

@@ -6,13 +6,15 @@ Per instruction k and per chunk of at most `bev_every` tokens (the planner confi
      (the planner's BEV CNN, or DINOv2 features), and run the condition prefix [text_k | BEV] once
      into the planner's key/value cache (2B rows with guidance: conditional and both-dropped).
   2. Context: feed the motion's last `context_tokens` tokens (the same count for the whole batch:
-     the smallest history in it), or BOS when there are none, so the plan goes on where it was.
+     the smallest history among the motions still generating), or BOS when there are none, so the
+     plan goes on where it was.
   3. Tokens, three jitted functions each (sample, then decode on a second thread while the planner
      is fed):
        a. height map (B, g, g) sampled by Embree at the current root (the last frame of the
           previous token; token 0: the start) -- one call for all B roots;
        b. sample token t from the guided logits (greedy / temperature / top-k; END allowed after
-          the instruction's first token when `stop_at_end`);
+          the instruction's first token when `stop_at_end`; END forced once a motion has settled
+          on the seat or bed steering led it to, `Request.settle`);
        c. write (token, map) into the decoder window (W tokens; once full it slides by one) and
           decode token t's 4 frames (B, 4, 263): by the streaming causal decoder while the window
           has room, by decoding the whole window once it slides (`decoder_steps.py`);
@@ -83,7 +85,8 @@ class Request:
     budget per motion; sampling: temperature and guidance scale (its static choices must be the
     loop's); goal_targets (B, 2) world (x, z) goals for a goal-input planner (None: its goal head's
     estimates); steer: goal steering's strength (0: the planner alone; needs a goal input and
-    models.code_motion)."""
+    models.code_motion); approach: lead a goal on a seat or bed by the floor beside it; settle: end
+    the instruction of a motion that has settled on such a goal (steering.settled)."""
 
     texts: list
     starts: np.ndarray
@@ -95,6 +98,7 @@ class Request:
     goal_targets: np.ndarray | None = None
     steer: float = 0.0
     approach: bool = True
+    settle: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,6 +139,7 @@ class _Progress:
     step_index: int = 0
     goal_world: np.ndarray | None = None  # (B, 2) the latest capture's goal
     steer_world: np.ndarray | None = None  # (B, 2) where steering leads: the goal or its approach point
+    settled: np.ndarray | None = None  # (B,) tokens in a row each motion has been settled on its raised goal
 
 
 def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -262,6 +267,7 @@ class RecursiveLoop:
             budget = st.used + -(-(n - st.used) // (k_instr - k))  # an even share of what is left
             instr_used = np.zeros(b, np.int64)
             ended = np.zeros(b, bool)
+            st.settled = np.zeros(b, np.int64)
             first_frame = st.used * self.fpt
             while (~ended & (st.used < budget)).any():
                 logits, pstate = self._capture(st, request, sensors, text, text_mask, ended | (st.used >= budget), timing)
@@ -326,9 +332,13 @@ class RecursiveLoop:
                 st.goals[i].append(world[i])
                 st.goal_tokens[i].append(int(st.used[i]))
         pstate = self._prefix(text, text_mask, self._bev(self.planner_params, bev), goal)
-        n_ctx = min(self.context, min(len(h) for h in st.history))
-        head = (np.array([h[-n_ctx:] for h in st.history], np.int32) if n_ctx
-                else np.full((self.batch, 1), self.ids["bos"], np.int32))
+        # One context length for the batch: the shortest history among the motions still generating,
+        # so a motion that ended early does not cut the context of the others (its rows are discarded).
+        live = [h for h, d in zip(st.history, done) if not d] or st.history
+        n_ctx = min(self.context, min(len(h) for h in live))
+        bos = self.ids["bos"]
+        head = (np.array([([bos] * n_ctx + list(h))[-n_ctx:] for h in st.history], np.int32) if n_ctx
+                else np.full((self.batch, 1), bos, np.int32))
         scale = jnp.float32(request.sampling.cfg_scale)
         for j in range(head.shape[1]):
             logits, pstate = self._feed(self.gen_params, pstate, jnp.asarray(head[:, j]), scale)
@@ -336,6 +346,23 @@ class RecursiveLoop:
         timing["bev_render_s"] += t1 - t0
         timing["bev_encode_s"] += time.perf_counter() - t1
         return logits, pstate
+
+    def _arrived(self, st: _Progress, maps: np.ndarray, request: Request, forcing: Forcing) -> np.ndarray:
+        """(B,) bool: motions settled on the raised goal steering led them to for SETTLE_TOKENS tokens
+        running (steering.settled), read off their last token and the height map `maps` (B, g, g) at
+        their current pose; counts the run in `st.settled`."""
+        b = self.batch
+        if not (request.settle and request.steer and request.approach and st.steer_world is not None
+                and forcing.map_poses is None):
+            return np.zeros(b, bool)
+        has = np.array([bool(f) for f in st.feats])
+        last = np.stack([f[-1] if f else np.zeros((self.fpt, FEATURE_DIM)) for f in st.feats]) * self._std + self._mean
+        c = int(self.m.grid) // 2
+        surface = np.asarray(maps)[:, c - 1:c + 1, c - 1:c + 1].max(axis=(1, 2))
+        raised = np.hypot(*(st.steer_world - st.goal_world).T) > 0.0
+        now = has & steering.settled(last, surface, st.pose, st.goal_world, raised)
+        st.settled = np.where(now, st.settled + 1, 0)
+        return st.settled >= steering.SETTLE_TOKENS
 
     def _step(self, st: _Progress, logits, pstate, active, allow_end, key, request: Request, sensors: Sensors,
               forcing: Forcing, timing: dict):
@@ -352,6 +379,8 @@ class RecursiveLoop:
             forced, use_forced = np.asarray(forcing.tokens)[np.arange(b), row].astype(np.int32), np.ones(b, bool)
         else:
             forced, use_forced = np.zeros(b, np.int32), np.zeros(b, bool)
+            arrived = self._arrived(st, new_map, request, forcing) & allow_end & active
+            forced, use_forced = np.where(arrived, self.ids["end"], forced).astype(np.int32), arrived
         bias = (steering.logit_bias(st.pose, steering.lead(st.pose, st.goal_world, st.steer_world), self.m.code_motion,
                                     request.steer, self.fpt / self.m.fps, also_near=st.goal_world)
                 if request.steer else np.zeros(logits.shape, np.float32))

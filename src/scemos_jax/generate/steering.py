@@ -24,6 +24,12 @@ does to the root:
   the strict rule; led to the floor beside it first, 11 of 22; on the test rooms no change, 21
   against 22 of 84; BENCHMARKS.md, "Approach point and scene projection").
 
+- `settled`: a body led to a raised goal that sits or lies there, still, on the raised surface
+  within ARRIVED of the goal for SETTLE_TOKENS tokens running has done what the instruction asked,
+  and the loop ends the instruction (END). Left to itself the planner often sat down on the seat and
+  then, with frames of its budget left, stood up again or slid off (on the seed-1 tuning world 32
+  of 59 failed at-target sit motions had been seated on the seat at some frame).
+
 strength 0 is the planner alone. The goal is the world (x, z) the loop gave at the latest capture.
 """
 
@@ -32,9 +38,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.ndimage
 
-from scemos_jax.motion.layout import ROOT_PLANAR_VEL, ROOT_YAW_VEL
+from scemos_jax.generate.projection import SEAT_GAP, SEATED_DROP
+from scemos_jax.motion.layout import RIC, ROOT_HEIGHT, ROOT_PLANAR_VEL, ROOT_YAW_VEL
 from scemos_jax.motion.origin import MotionOrigin
 from scemos_jax.motion.trajectory import body_from_world, decode_host, world_from_body
+from scemos_jax.skeleton import LEFT_FOOT, RIGHT_FOOT
 
 DEFAULT_STRENGTH = 5.0  # chosen on the validation rooms (BENCHMARKS.md, "Goal steering")
 SPEED = 1.0  # m/s: the time-to-goal estimate's walking speed
@@ -44,6 +52,10 @@ STEP = 0.3  # m: a surface under the goal higher than this is sat or lain on fro
 FLOOR = 0.05  # m: a map cell this low is floor
 SWITCH = 0.3  # m: steer at the goal once the body is no farther from it than its approach point is, plus this
 CLEARANCE = 0.2  # m: floor free of anything higher this far around a standing point (the body's radius)
+ARRIVED = 0.5  # m: a settled body this near its raised goal has arrived
+SETTLE_TOKENS = 2  # tokens settled in a row before the instruction ends
+STILL = 0.03  # m: the most the root may rise or sink within a settled token
+_ANKLES = (LEFT_FOOT[0] - 1, RIGHT_FOOT[0] - 1)  # RIC rows of the ankles (RIC holds joints 1..21)
 
 
 def code_motion(codes: np.ndarray, root: np.ndarray, fps: float, codebook_size: int) -> np.ndarray:
@@ -98,6 +110,23 @@ def lead(pose: np.ndarray, goal: np.ndarray, point: np.ndarray) -> np.ndarray:
     goal, point = np.asarray(goal, np.float64), np.asarray(point, np.float64)
     body = np.hypot(*(np.asarray(pose, np.float64)[:, :2] - goal).T)
     return np.where((body <= np.hypot(*(point - goal).T) + SWITCH)[:, None], goal, point)
+
+
+def settled(frames: np.ndarray, surface: np.ndarray, pose: np.ndarray, goal: np.ndarray,
+            raised: np.ndarray) -> np.ndarray:
+    """(B,) bool: motions whose last token, frames (B, F, 263) in SI units, sat or lay still on a
+    raised surface near a raised goal: the pelvis less than SEATED_DROP above the lower ankle, the root
+    0 to SEAT_GAP above `surface` (B,) (the height under it, higher than STEP) and moving up or down
+    by at most STILL within the token, the pose (B, 3) within ARRIVED of `goal` (B, 2); `raised` (B,)
+    marks the goals steering leads to by an approach point."""
+    frames = np.asarray(frames, np.float64)
+    ric_y = frames[:, -1, RIC][:, 1::3]  # (B, 21) joints 1..21 above (+) or below the root
+    drop = -ric_y[:, list(_ANKLES)].min(axis=1)
+    root_y = frames[:, :, ROOT_HEIGHT][..., 0]  # (B, F)
+    gap = root_y[:, -1] - np.asarray(surface, np.float64)
+    near = np.hypot(*(np.asarray(pose, np.float64)[:, :2] - np.asarray(goal, np.float64)).T) <= ARRIVED
+    return (np.asarray(raised, bool) & near & (drop < SEATED_DROP) & (np.asarray(surface) > STEP)
+            & (gap > 0.0) & (gap <= SEAT_GAP) & (np.ptp(root_y, axis=1) <= STILL))
 
 
 def time_to_goal(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
