@@ -140,6 +140,7 @@ class _Progress:
     goal_world: np.ndarray | None = None  # (B, 2) the latest capture's goal
     steer_world: np.ndarray | None = None  # (B, 2) where steering leads: the goal or its approach point
     settled: np.ndarray | None = None  # (B,) tokens in a row each motion has been settled on its raised goal
+    last_si: np.ndarray | None = None  # (B, frames per token, 263) each motion's last decoded token, SI units
 
 
 def integrate(pose: np.ndarray, pending: np.ndarray, frames: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -351,16 +352,11 @@ class RecursiveLoop:
         """(B,) bool: motions settled on the raised goal steering led them to for SETTLE_TOKENS tokens
         running (steering.settled), read off their last token and the height map `maps` (B, g, g) at
         their current pose; counts the run in `st.settled`."""
-        b = self.batch
-        if not (request.settle and request.steer and request.approach and st.steer_world is not None
-                and forcing.map_poses is None):
-            return np.zeros(b, bool)
-        has = np.array([bool(f) for f in st.feats])
-        last = np.stack([f[-1] if f else np.zeros((self.fpt, FEATURE_DIM)) for f in st.feats]) * self._std + self._mean
-        c = int(self.m.grid) // 2
-        surface = np.asarray(maps)[:, c - 1:c + 1, c - 1:c + 1].max(axis=(1, 2))
+        # Only steering with an approach point sets a steer target apart from the goal (`raised`).
+        if not request.settle or st.steer_world is None or st.last_si is None or forcing.map_poses is not None:
+            return np.zeros(self.batch, bool)
         raised = np.hypot(*(st.steer_world - st.goal_world).T) > 0.0
-        now = has & steering.settled(last, surface, st.pose, st.goal_world, raised)
+        now = (st.used > 0) & steering.settled(st.last_si, steering.surface_under(maps), st.pose, st.goal_world, raised)
         st.settled = np.where(now, st.settled + 1, 0)
         return st.settled >= steering.SETTLE_TOKENS
 
@@ -392,7 +388,8 @@ class RecursiveLoop:
         token, frames, emit = jax.device_get((token, frames, emit))
         frames = frames.astype(np.float64)
         st.step_index += 1
-        new_pose, new_pending = integrate(st.pose, st.pending, frames * self._std + self._mean, self.m.fps)
+        si = frames * self._std + self._mean
+        new_pose, new_pending = integrate(st.pose, st.pending, si, self.m.fps)
         for i in np.flatnonzero(emit):
             st.history[i].append(int(token[i]))
             st.feats[i].append(frames[i])
@@ -400,6 +397,7 @@ class RecursiveLoop:
             st.map_poses[i].append(at[i].copy())
         st.pose = np.where(emit[:, None], new_pose, st.pose)
         st.pending = np.where(emit[:, None], new_pending, st.pending)
+        st.last_si = si if st.last_si is None else np.where(emit[:, None, None], si, st.last_si)
         st.used += emit
         timing["heightmap_s"] += t1 - t0
         timing["token_loop_s"] += time.perf_counter() - t1

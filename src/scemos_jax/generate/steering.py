@@ -92,9 +92,9 @@ def approach_point(goal: np.ndarray, maps: np.ndarray, offsets: np.ndarray) -> n
     disk = np.hypot(yy, xx) * cell <= CLEARANCE
     dz, dx = np.meshgrid(offsets, offsets, indexing="ij")  # row i: forward (+z at yaw 0), column j: left (+x)
     out = goal.copy()
-    centre = g // 2
+    under = surface_under(maps)
     for b in range(len(goal)):
-        if maps[b, centre - 1:centre + 1, centre - 1:centre + 1].max() <= STEP:
+        if under[b] <= STEP:
             continue
         free = scipy.ndimage.binary_erosion(maps[b] <= FLOOR, structure=disk, border_value=1)
         if free.any():
@@ -102,6 +102,12 @@ def approach_point(goal: np.ndarray, maps: np.ndarray, offsets: np.ndarray) -> n
             i, j = np.unravel_index(np.argmin(d), d.shape)
             out[b] = goal[b] + np.array([dx[i, j], dz[i, j]])
     return out
+
+
+def surface_under(maps: np.ndarray) -> np.ndarray:
+    """(B,) the height under the centre of height maps (B, g, g) (the highest of its 2 x 2 centre cells)."""
+    c = np.shape(maps)[1] // 2
+    return np.asarray(maps)[:, c - 1:c + 1, c - 1:c + 1].max(axis=(1, 2))
 
 
 def lead(pose: np.ndarray, goal: np.ndarray, point: np.ndarray) -> np.ndarray:
