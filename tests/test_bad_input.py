@@ -369,3 +369,17 @@ def test_generate_refuses_an_out_that_is_a_file_before_generating(tmp_path, monk
     assert main(argv + ["--out", str(tmp_path / "taken")]) == 2
     assert str(tmp_path / "taken") in _one_line_error(capsys, "generate")
     assert calls == {} and (tmp_path / "taken").read_text() == "mine"
+
+
+def test_a_closed_pipe_ends_help_quietly():
+    # `scemos pipeline --config SPEC --help | head -1`: the usage line is read, the pipe closed, and
+    # the config's key listing (printed after the config loads) meets the closed pipe.
+    spec = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "experiments", "scemos.py") + ":tiny"
+    proc = subprocess.Popen([sys.executable, "-m", "scemos_jax", "pipeline", "--config", spec, "--help"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141
+    assert first.startswith(b"usage: scemos pipeline")
+    assert "Traceback" not in err and "BrokenPipe" not in err, err

@@ -93,6 +93,13 @@ def _print_config_keys(command_argv: list[str]) -> None:
         print(f"  {key} = {value!r}")
 
 
+def _closed_pipe() -> int:
+    """The reader of stdout went away: say nothing more, and keep Python from reporting the closed
+    pipe when it flushes at exit."""
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 141  # 128 + SIGPIPE, as a tool killed by the closed pipe
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -101,11 +108,15 @@ def main(argv: list[str] | None = None) -> int:
     except ScemosError as exc:
         parser.error(str(exc))
     try:
-        args, unknown = parser.parse_known_args(argv)
-    except SystemExit:
-        if any(a in ("-h", "--help") for a in argv) and len(argv) > 1 and _takes_config(argv[0]):
-            _print_config_keys(argv)
-        raise
+        try:
+            args, unknown = parser.parse_known_args(argv)
+        except SystemExit:
+            if any(a in ("-h", "--help") for a in argv) and len(argv) > 1 and _takes_config(argv[0]):
+                _print_config_keys(argv)
+            sys.stdout.flush()
+            raise
+    except BrokenPipeError:  # `scemos pipeline --help | head`
+        return _closed_pipe()
     if unknown:
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     if overrides and not getattr(args._module, "TAKES_CONFIG_OVERRIDES", False):
@@ -116,9 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()  # a reader that went away (`scemos check-data D | head`) shows here, not at exit
         return code
     except BrokenPipeError:
-        # Say nothing more, and keep Python from reporting the closed pipe when it flushes at exit.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141  # 128 + SIGPIPE, as a tool killed by the closed pipe
+        return _closed_pipe()
     except ScemosError as exc:
         print(f"scemos {args.command}: error: {exc}", file=sys.stderr)
         return 2
