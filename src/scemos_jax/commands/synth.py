@@ -15,6 +15,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--train-sequences-per-scene", type=int, default=None,
                         help="motion sequences per train room (default: --sequences-per-scene); val and test "
                              "rooms keep theirs, so their cases do not change")
+    parser.add_argument("--extra-train-scenes", type=int, default=0,
+                        help="rooms added after the --scenes ones, all train; the first --scenes rooms, their "
+                             "sequences and their split are the same as without (default 0)")
     parser.add_argument("--max-seconds", type=float, default=40.0, help="longest sequence, seconds")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -26,6 +29,7 @@ def run(args) -> int:
     path = synthesize(args.out, num_scenes=args.scenes, seed=args.seed,
                       sequences_per_scene=args.sequences_per_scene, workers=args.workers,
                       progress=not args.no_progress, max_seconds=args.max_seconds, overwrite=args.overwrite,
-                      train_sequences_per_scene=args.train_sequences_per_scene)
+                      train_sequences_per_scene=args.train_sequences_per_scene,
+                      extra_train_scenes=args.extra_train_scenes)
     print(path)
     return 0
