@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from scemos_jax.features.planner_samples import span_goal
-from scemos_jax.models.goal_locator import GoalLocator, cell_goal, decode_goal, goal_cell
+from scemos_jax.models.goal_locator import GoalLocator, cell_goal, decode_goal, goal_cell, square_symmetry
 from scemos_jax.models.losses import goal_head_loss
 from scemos_jax.scene.overhead import OverheadRenderer
 
@@ -95,3 +95,25 @@ def test_the_head_learns_to_find_the_object_the_text_names():
     assert float(metrics["goal_cell_acc"]) > 0.9, metrics
     found = decode_goal(head.apply({"params": params}, images, text, mask), EXTENT)
     assert np.median(np.linalg.norm(np.asarray(found[:, :2]) - goals[:, :2], axis=-1)) < 0.3
+
+
+def test_every_symmetry_of_the_view_keeps_the_goal_on_its_pixel():
+    # One lit pixel per row at the goal's cell; after each of the 8 symmetries the moved goal's cell
+    # must be the lit pixel of the moved image, and the 8 images must all differ.
+    size = 8
+    rng = np.random.default_rng(1)
+    cells = jnp.asarray(rng.choice(size * size, 8, replace=False))
+    offsets = jnp.asarray(rng.uniform(-0.4, 0.4, (8, 2)), jnp.float32)
+    goals = cell_goal(cells, offsets, size, EXTENT)
+    images = np.zeros((8, size, size, 1), np.float32)
+    images[np.arange(8), np.asarray(cells) // size, np.asarray(cells) % size, 0] = 1.0
+    k = jnp.arange(8)
+    moved, moved_goals = square_symmetry(jnp.asarray(images), goals, k)
+    lit = np.asarray(moved[..., 0]).reshape(8, -1).argmax(-1)
+    moved_cells, _ = goal_cell(moved_goals, size, EXTENT)
+    np.testing.assert_array_equal(np.asarray(moved_cells), lit)
+    same, _ = square_symmetry(jnp.asarray(images), goals, jnp.zeros(8, jnp.int32))
+    np.testing.assert_array_equal(np.asarray(same), images)
+    one = jnp.asarray(np.repeat(images[:1], 8, 0))
+    turned, _ = square_symmetry(one, jnp.repeat(goals[:1], 8, 0), k)
+    assert len({np.asarray(t).tobytes() for t in turned}) == 8

@@ -258,3 +258,22 @@ def test_goal_input_is_a_prefix_token_and_cached_decoding_still_matches(inputs):
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
     with pytest.raises(ScemosError, match="goal_input"):
         model.apply(variables, tokens, text, text_mask, bev)
+
+
+def test_goal_augment_turns_only_the_goal_heads_view_and_only_in_training(inputs):
+    model, variables, _ = built("cnn", predict_goal=True)
+    tokens, text, text_mask, _ = inputs
+    images = jnp.asarray(np.random.default_rng(2).integers(0, 256, (B, 64, 64, 3)), jnp.uint8)
+    batch = {"tokens": tokens, "targets": tokens % K, "loss_mask": jnp.ones((B, L)), "text": text,
+             "text_mask": text_mask, "bev_image": images, "goal": jnp.array([[0.5, 3.0, 6.0], [-1.5, 1.0, 2.0]])}
+    key = jax.random.key(3)
+    plain = functools.partial(planner_loss, model, variables, batch, key, goal_weight=1.0)
+    turned = functools.partial(plain, goal_augment=True)
+    (_, m0), (_, m1) = plain(True), turned(True)
+    np.testing.assert_allclose(float(m1["ce"]), float(m0["ce"]), rtol=1e-6)  # the plan's rows untouched
+    assert float(m1["goal_loss"]) != float(m0["goal_loss"])
+    (_, e0), (_, e1) = plain(False), turned(False)
+    np.testing.assert_allclose(float(e1["goal_loss"]), float(e0["goal_loss"]), rtol=1e-6)
+    feat_model, feat_vars, _ = built(predict_goal=True)
+    with pytest.raises(ScemosError, match="goal_augment"):
+        planner_loss(feat_model, feat_vars, {**batch, "bev": inputs[3]}, key, True, goal_weight=1.0, goal_augment=True)

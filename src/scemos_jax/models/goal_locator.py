@@ -45,6 +45,20 @@ def cell_goal(cell: jax.Array, offset: jax.Array, grid: int, extent: float) -> j
     return jnp.stack([left, forward], -1)
 
 
+def square_symmetry(view: jax.Array, goal_lf: jax.Array, k: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Row b of the (B, H, W, C) view turned or mirrored by symmetry k[b] of the square (0..7; 0 is the
+    identity), with its body-frame goal (B, 2) (left, forward) moved the same way, so the goal stays on
+    the pixel it was on. Bit 2 swaps rows and columns (left <-> forward), bit 0 reverses the rows
+    (forward -> -forward), bit 1 the columns (left -> -left); 8 views of each training room for the
+    goal head (the body stands at the centre, so every symmetry keeps the view a valid view)."""
+    x = jnp.where((k & 4)[:, None, None, None] > 0, jnp.swapaxes(view, 1, 2), view)
+    g = jnp.where((k & 4)[:, None] > 0, goal_lf[:, ::-1], goal_lf)
+    x = jnp.where((k & 1)[:, None, None, None] > 0, x[:, ::-1], x)
+    x = jnp.where((k & 2)[:, None, None, None] > 0, x[:, :, ::-1], x)
+    sign = jnp.stack([jnp.where(k & 2, -1.0, 1.0), jnp.where(k & 1, -1.0, 1.0)], -1)
+    return x, g * sign
+
+
 class GoalLocator(nn.Module):
     """(B, H, W, C) view map + text (B, Lt, Dt) with mask -> {"logits" (B, G·G), "offset" (B, G·G, 2)
     cell units (ahead, left), "seconds" (B,)}."""

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import optax
 
 from scemos_jax.errors import ScemosError
-from scemos_jax.models.goal_locator import decode_goal, goal_cell
+from scemos_jax.models.goal_locator import decode_goal, goal_cell, square_symmetry
 from scemos_jax.motion import layout
 from scemos_jax.motion.layout import GROUPS
 from scemos_jax.motion.origin import MotionOrigin
@@ -193,12 +193,14 @@ def goal_head_loss(maps: Mapping[str, jax.Array], goal: jax.Array, weight: jax.A
 
 def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
                  p_drop_text: float = 0.1, p_drop_bev: float = 0.1, p_drop_both: float = 0.0,
-                 goal_weight: float = 0.0) -> tuple[jax.Array, dict]:
+                 goal_weight: float = 0.0, goal_augment: bool = False) -> tuple[jax.Array, dict]:
     """Cross-entropy over loss_mask, with accuracy, + goal_weight · the goal head's loss (goal_head_loss)
     against batch["goal"] (B, 3). Condition drops: batch["drop_text"/"drop_bev"] if present, else drawn
     (draw_condition_drops) when training, else none. A planner with a goal input reads the true goal
-    (dropped with the BEV). -> (loss, metrics); with a goal head the metrics carry goal_errors against
-    the batch's mean goal (a stand-in for chance)."""
+    (dropped with the BEV). `goal_augment` (training only): the goal head reads each row's view turned
+    or mirrored at random, its goal moved with it (goal_locator.square_symmetry); the plan's rows are
+    untouched. -> (loss, metrics); with a goal head the metrics carry goal_errors against the batch's
+    mean goal (a stand-in for chance)."""
     _require(batch, ("tokens", "targets", "loss_mask", "text", "text_mask"), "planner")
     if goal_weight > 0:
         _require(batch, ("goal",), "planner (loss.goal_weight > 0)")
@@ -234,7 +236,14 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
     if goal is not None and with_goal:
         goal = goal.astype(jnp.float32)
         keep = batch.get("weight", jnp.ones((b,), jnp.float32)).astype(jnp.float32)
-        maps = model.apply(variables, batch["text"], batch["text_mask"], bev, method="goal_maps")
+        head_bev = bev
+        if train and goal_augment:
+            if model.bev_encoder != "cnn":
+                raise ScemosError("model.loss.goal_augment turns the overhead image; it needs bev_encoder 'cnn'")
+            k = jax.random.randint(jax.random.fold_in(rng, 0x60A1), (b,), 0, 8)  # drops and dropout keep their keys
+            head_bev, goal_lf = square_symmetry(bev, goal[:, :2], k)
+            goal = jnp.concatenate([goal_lf, goal[:, 2:]], -1)
+        maps = model.apply(variables, batch["text"], batch["text_mask"], head_bev, method="goal_maps")
         goal_loss, goal_metrics = goal_head_loss(maps, goal, keep, float(model.bev_extent))
         reference = (goal * keep[:, None]).sum(0) / jnp.maximum(keep.sum(), 1.0)
         metrics.update(goal_loss=goal_loss, **goal_metrics,

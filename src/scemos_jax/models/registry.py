@@ -37,7 +37,7 @@ EVALUATOR_KEYS = {k: k for k in ("input_dim", "width", "num_layers", "num_heads"
                                  "temperature", "learn_temperature")}
 LOSS_KEYS = {
     "tokenizer": ("lambda_rec", "lambda_vel", "beta", "group_weights", "lambda_root_pos", "lambda_root_yaw"),
-    "planner": ("p_drop_text", "p_drop_bev", "p_drop_both", "goal_weight"),
+    "planner": ("p_drop_text", "p_drop_bev", "p_drop_both", "goal_weight", "goal_augment"),
     "refiner": ("lambda_r", "lambda_v"),
     "evaluator": (),
 }

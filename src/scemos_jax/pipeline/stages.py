@@ -14,7 +14,8 @@ tokenizer reruns tokenize, planner and refiner but not the evaluator. `config.ch
 makes tokenize, the planner and refiner (through their tokens) and evaluate read each model's best
 checkpoint by validation loss; it enters those hashes only then, so "latest" keeps the hashes of
 runs made before the key. Payloads spell each task as it was first named (`_cfg`), so renaming a
-task (the tokenizer's was "vqvae") leaves the hashes, and the finished stages of older runs, as they were.
+task (the tokenizer's was "vqvae") leaves the hashes, and the finished stages of older runs, as they were;
+a key added later (`_ADDED_KEYS`) enters a hash only when set away from the value that trains as before.
 """
 
 from __future__ import annotations
@@ -113,11 +114,23 @@ def _evaluate(ctx: Context) -> dict:
 _HASHED_TASK = {new: old for old, new in configs.RENAMED_TASKS.items()}
 
 
+# keys added after runs were made -> the value that trains as those runs did (left out of the hash)
+_ADDED_KEYS = {("model", "loss", "goal_augment"): False}
+
+
 def _cfg(c: ml_collections.ConfigDict) -> dict:
-    """The JSON payload of a config block, its task spelled as hashes spell it (_HASHED_TASK)."""
+    """The JSON payload of a config block, its task spelled as hashes spell it (_HASHED_TASK), without
+    the added keys (_ADDED_KEYS) that hold their old value."""
     out = json.loads(configs.config_to_json(c))
     if out.get("task") in _HASHED_TASK:
         out["task"] = _HASHED_TASK[out["task"]]
+    for path, old in _ADDED_KEYS.items():
+        *parents, key = path
+        block = out
+        for p in parents:
+            block = block.get(p) if isinstance(block, dict) else None
+        if isinstance(block, dict) and key in block and block[key] == old:
+            del block[key]
     return out
 
 
