@@ -46,7 +46,7 @@ def get_config(arg=None):
     m.loss.p_drop_bev = 0.1
     m.loss.p_drop_both = 0.0  # both dropped together: the branch that guidance subtracts
     m.loss.goal_weight = 0.0  # auxiliary goal head (where the span ends, how long it lasts)
-    m.loss.goal_augment = False  # the goal head's views turned and mirrored at random (8 per room)
+    m.loss.goal_augment = "none"  # "mirror" / "square": the goal head's views mirrored (or also turned) at random
     # Training draws of the planner rows (train/input_pipeline.py): chunk starts inside annotations, rows
     # started from BOS (context dropped), navigation spans oversampled. Not under `data`: the data
     # block feeds the cache and pipeline hashes, and these only change the planner's training.

@@ -70,7 +70,7 @@ def test_hashes_follow_dependencies(prepared):
 
 
 def test_a_key_added_later_leaves_older_hashes_until_it_is_set(prepared):
-    # model.loss.goal_augment came after runs were made: at False (training as before) a config
+    # model.loss.goal_augment came after runs were made: at "none" (training as before) a config
     # without the key hashes the same; set, it reruns the planner and what reads it
     root, w, _, _ = prepared
     base = {n: h for n, h, _ in plan_stages(_config(root), w)}
@@ -78,7 +78,7 @@ def test_a_key_added_later_leaves_older_hashes_until_it_is_set(prepared):
     with older.unlocked():
         del older.planner.model.loss["goal_augment"]
     assert {n: h for n, h, _ in plan_stages(older, w)} == base
-    turned = {n: h for n, h, _ in plan_stages(_config(root, "--config.planner.model.loss.goal_augment=true"), w)}
+    turned = {n: h for n, h, _ in plan_stages(_config(root, "--config.planner.model.loss.goal_augment=mirror"), w)}
     assert [n for n in base if turned[n] != base[n]] == ["planner", "evaluate"]
 
 

@@ -191,15 +191,21 @@ def goal_head_loss(maps: Mapping[str, jax.Array], goal: jax.Array, weight: jax.A
                                               "goal_cell_ce": (ce * weight).sum() / denom}
 
 
+# goal_augment -> how many symmetries are drawn: "mirror" keeps the view heading-up (the body walks
+# toward what is ahead, a prior the head may use), "square" also turns it
+GOAL_AUGMENTS = {"none": 1, "mirror": 2, "square": 8}
+
+
 def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
                  p_drop_text: float = 0.1, p_drop_bev: float = 0.1, p_drop_both: float = 0.0,
-                 goal_weight: float = 0.0, goal_augment: bool = False) -> tuple[jax.Array, dict]:
+                 goal_weight: float = 0.0, goal_augment: str = "none") -> tuple[jax.Array, dict]:
     """Cross-entropy over loss_mask, with accuracy, + goal_weight · the goal head's loss (goal_head_loss)
     against batch["goal"] (B, 3). Condition drops: batch["drop_text"/"drop_bev"] if present, else drawn
     (draw_condition_drops) when training, else none. A planner with a goal input reads the true goal
-    (dropped with the BEV). `goal_augment` (training only): the goal head reads each row's view turned
-    or mirrored at random, its goal moved with it (goal_locator.square_symmetry); the plan's rows are
-    untouched. -> (loss, metrics); with a goal head the metrics carry goal_errors against the batch's
+    (dropped with the BEV). `goal_augment` (training only): the goal head reads each row's view
+    mirrored left-right at random ("mirror") or turned and mirrored by any of the square's 8 symmetries
+    ("square"), its goal moved with it (goal_locator.square_symmetry); "none" leaves it; the plan's
+    rows are untouched. -> (loss, metrics); with a goal head the metrics carry goal_errors against the batch's
     mean goal (a stand-in for chance)."""
     _require(batch, ("tokens", "targets", "loss_mask", "text", "text_mask"), "planner")
     if goal_weight > 0:
@@ -237,10 +243,14 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
         goal = goal.astype(jnp.float32)
         keep = batch.get("weight", jnp.ones((b,), jnp.float32)).astype(jnp.float32)
         head_bev = bev
-        if train and goal_augment:
+        if goal_augment not in GOAL_AUGMENTS:
+            raise ScemosError(f"model.loss.goal_augment must be one of {sorted(GOAL_AUGMENTS)}, got {goal_augment!r}")
+        if train and goal_augment != "none":
             if model.bev_encoder != "cnn":
                 raise ScemosError("model.loss.goal_augment turns the overhead image; it needs bev_encoder 'cnn'")
-            k = jax.random.randint(jax.random.fold_in(rng, 0x60A1), (b,), 0, 8)  # drops and dropout keep their keys
+            # a mirror is bit 1 of square_symmetry's k; drops and dropout keep their keys
+            k = jax.random.randint(jax.random.fold_in(rng, 0x60A1), (b,), 0, GOAL_AUGMENTS[goal_augment])
+            k = k * 2 if goal_augment == "mirror" else k
             head_bev, goal_lf = square_symmetry(bev, goal[:, :2], k)
             goal = jnp.concatenate([goal_lf, goal[:, 2:]], -1)
         maps = model.apply(variables, batch["text"], batch["text_mask"], head_bev, method="goal_maps")
