@@ -267,16 +267,20 @@ def test_goal_augment_turns_only_the_goal_heads_view_and_only_in_training(inputs
     batch = {"tokens": tokens, "targets": tokens % K, "loss_mask": jnp.ones((B, L)), "text": text,
              "text_mask": text_mask, "bev_image": images, "goal": jnp.array([[0.5, 3.0, 6.0], [-1.5, 1.0, 2.0]])}
     key = jax.random.key(3)
-    plain = functools.partial(planner_loss, model, variables, batch, key, goal_weight=1.0)
+
+    def plain(train, goal_augment="none"):  # one compile per case beats eager dispatch of the CNN here
+        loss = functools.partial(planner_loss, model, goal_weight=1.0, goal_augment=goal_augment)
+        return jax.jit(loss, static_argnums=(3,))(variables, batch, key, train)
+
     (_, m0), (_, e0) = plain(True), plain(False)
     for kind in ("mirror", "square"):
-        turned = functools.partial(plain, goal_augment=kind)
-        (_, m1), (_, e1) = turned(True), turned(False)
+        _, m1 = plain(True, goal_augment=kind)
         np.testing.assert_allclose(float(m1["ce"]), float(m0["ce"]), rtol=1e-6)  # the plan's rows untouched
         assert float(m1["goal_loss"]) != float(m0["goal_loss"]), kind
-        np.testing.assert_allclose(float(e1["goal_loss"]), float(e0["goal_loss"]), rtol=1e-6)
+    _, e1 = plain(False, goal_augment="square")  # evaluation reads the views as they are
+    np.testing.assert_allclose(float(e1["goal_loss"]), float(e0["goal_loss"]), rtol=1e-6)
     with pytest.raises(ScemosError, match="goal_augment must be one of"):
-        plain(True, goal_augment="rotate")
+        planner_loss(model, variables, batch, key, True, goal_weight=1.0, goal_augment="rotate")
     feat_model, feat_vars, _ = built(predict_goal=True)
     with pytest.raises(ScemosError, match="goal_augment"):
         planner_loss(feat_model, feat_vars, {**batch, "bev": inputs[3]}, key, True, goal_weight=1.0, goal_augment="square")

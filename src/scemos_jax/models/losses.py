@@ -208,6 +208,10 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
     rows are untouched. -> (loss, metrics); with a goal head the metrics carry goal_errors against the batch's
     mean goal (a stand-in for chance)."""
     _require(batch, ("tokens", "targets", "loss_mask", "text", "text_mask"), "planner")
+    if goal_augment not in GOAL_AUGMENTS:
+        raise ScemosError(f"model.loss.goal_augment must be one of {sorted(GOAL_AUGMENTS)}, got {goal_augment!r}")
+    if goal_augment != "none" and model.bev_encoder != "cnn":
+        raise ScemosError("model.loss.goal_augment turns the overhead image; it needs bev_encoder 'cnn'")
     if goal_weight > 0:
         _require(batch, ("goal",), "planner (loss.goal_weight > 0)")
         if not getattr(model, "predict_goal", False):
@@ -243,11 +247,7 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
         goal = goal.astype(jnp.float32)
         keep = batch.get("weight", jnp.ones((b,), jnp.float32)).astype(jnp.float32)
         head_bev = bev
-        if goal_augment not in GOAL_AUGMENTS:
-            raise ScemosError(f"model.loss.goal_augment must be one of {sorted(GOAL_AUGMENTS)}, got {goal_augment!r}")
         if train and goal_augment != "none":
-            if model.bev_encoder != "cnn":
-                raise ScemosError("model.loss.goal_augment turns the overhead image; it needs bev_encoder 'cnn'")
             # a mirror is bit 1 of square_symmetry's k; drops and dropout keep their keys
             k = jax.random.randint(jax.random.fold_in(rng, 0x60A1), (b,), 0, GOAL_AUGMENTS[goal_augment])
             k = k * 2 if goal_augment == "mirror" else k
