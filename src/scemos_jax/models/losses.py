@@ -191,9 +191,9 @@ def goal_head_loss(maps: Mapping[str, jax.Array], goal: jax.Array, weight: jax.A
                                               "goal_cell_ce": (ce * weight).sum() / denom}
 
 
-# goal_augment -> how many symmetries are drawn: "mirror" keeps the view heading-up (the body walks
-# toward what is ahead, a prior the head may use), "square" also turns it
-GOAL_AUGMENTS = {"none": 1, "mirror": 2, "square": 8}
+# goal_augment -> the symmetries drawn from (goal_locator.square_symmetry's k): "mirror" flips the
+# columns only, so the view stays heading-up; "square" also turns it
+GOAL_AUGMENTS = {"none": (0,), "mirror": (0, 2), "square": tuple(range(8))}
 
 
 def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: jax.Array, train: bool,
@@ -205,8 +205,8 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
     (dropped with the BEV). `goal_augment` (training only): the goal head reads each row's view
     mirrored left-right at random ("mirror") or turned and mirrored by any of the square's 8 symmetries
     ("square"), its goal moved with it (goal_locator.square_symmetry); "none" leaves it; the plan's
-    rows are untouched. -> (loss, metrics); with a goal head the metrics carry goal_errors against the batch's
-    mean goal (a stand-in for chance)."""
+    rows are untouched. -> (loss, metrics); with a goal head the metrics carry goal_errors against
+    the batch's mean goal (a stand-in for chance)."""
     _require(batch, ("tokens", "targets", "loss_mask", "text", "text_mask"), "planner")
     if goal_augment not in GOAL_AUGMENTS:
         raise ScemosError(f"model.loss.goal_augment must be one of {sorted(GOAL_AUGMENTS)}, got {goal_augment!r}")
@@ -248,9 +248,8 @@ def planner_loss(model: Any, variables: Mapping[str, Any], batch: Batch, rng: ja
         keep = batch.get("weight", jnp.ones((b,), jnp.float32)).astype(jnp.float32)
         head_bev = bev
         if train and goal_augment != "none":
-            # a mirror is bit 1 of square_symmetry's k; drops and dropout keep their keys
-            k = jax.random.randint(jax.random.fold_in(rng, 0x60A1), (b,), 0, GOAL_AUGMENTS[goal_augment])
-            k = k * 2 if goal_augment == "mirror" else k
+            choices = jnp.asarray(GOAL_AUGMENTS[goal_augment])  # drops and dropout keep their keys
+            k = choices[jax.random.randint(jax.random.fold_in(rng, 0x60A1), (b,), 0, len(choices))]
             head_bev, goal_lf = square_symmetry(bev, goal[:, :2], k)
             goal = jnp.concatenate([goal_lf, goal[:, 2:]], -1)
         maps = model.apply(variables, batch["text"], batch["text_mask"], head_bev, method="goal_maps")

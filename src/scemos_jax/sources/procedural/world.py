@@ -76,7 +76,7 @@ def synthesize(out_dir: str, num_scenes: int = 100, seed: int = 0, sequences_per
                extra_train_scenes: int = 0) -> str:
     """Write the procedural dataset to `out_dir` (docs/dataset_format.md) and return its path.
 
-    Scene i is made from np.random.SeedSequence(seed).spawn(num_scenes)[i]; workers only change
+    Scene i is made from np.random.SeedSequence(seed).spawn(number of rooms)[i]; workers only change
     the speed, never the bytes. `train_sequences_per_scene` (default: sequences_per_scene) gives
     train rooms more sequences; val and test rooms keep theirs (see scene_tasks).
     `extra_train_scenes` adds rooms num_scenes, num_scenes + 1, ... to the train split: the spawn is
