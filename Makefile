@@ -30,8 +30,12 @@ dev: $(STAMP)
 demo: $(DEMO_STAMP)
 	$(BIN)/python -m scemos_jax demo --out runs/demo
 
+# Two pytest workers (pytest-xdist), each given whole test files (--dist loadfile), so that a file's
+# module- and session-scoped fixtures are built once; most of the suite's time is single-threaded
+# XLA compilation, which two workers overlap on two cores. TEST_WORKERS=0 runs one process.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -p no:cacheprovider tests
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile tests
 
 clean-demo:
 	rm -rf runs/demo
