@@ -94,6 +94,8 @@ def get_config(arg=None):
     c.generate.approach = True  # steer a seat or bed goal to the floor beside it (generate/steering.py)
     c.generate.settle = True  # end the instruction once the body sits or lies still on that seat or bed (same file)
     c.generate.project = True  # move each frame's body out of the solids it is in (generate/projection.py)
+    # motions sampled per case, the one a scene check prefers kept (generate/candidates.py); 1: the paper's one sample
+    c.generate.candidates = 1
 
     c.evaluate = ml_collections.ConfigDict()
     c.evaluate.max_cases = 64  # manifest cases from the test split: every target case first, then in-place ones
@@ -107,6 +109,7 @@ def get_config(arg=None):
     c.evaluate.without_refiner = True  # SceMoS's twin row, same samples with the other root ("with refiner" when steering)
     c.evaluate.oracle_goal = True  # the "SceMoS, oracle goal" row, for a planner with a goal input
     c.evaluate.unsteered = True  # the "SceMoS, no steering" row, when generate.steer > 0 (the planner alone)
+    c.evaluate.one_candidate = True  # the "SceMoS, one candidate" row, when generate.candidates > 1
     c.evaluate.voxel = 0.02  # metres: the penetration grid (TRUMANS ships 2 cm voxels)
 
     # Optional baselines: A1 = the scene-agnostic tokenizer (scene.repr = none) with its own

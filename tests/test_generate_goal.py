@@ -164,38 +164,52 @@ def test_outputs_carry_the_world_goals(models, room, tmp_path):
     np.testing.assert_array_equal(saved["goal_frames"], [0, 2 * 4 * models.bev_every])  # 10 -> 20 fps
 
 
-def test_evaluation_builds_the_oracle_goal_row(workdir, models, tmp_path, monkeypatch):
+GOAL_MEAN = np.array([0.5, 2.0, 3.0], np.float32)
+
+
+def _evaluate(workdir, models, tmp_path, monkeypatch, *overrides):
+    """`evaluate_workdir` of the tiny config on a long dataset with `models` (a goal-input planner),
+    the calls to `generate` spied on: (calls [(kwargs, motions)], report, cases, root)."""
     import scemos_jax.generate as gen
     from pipeline_fixtures import write_long_dataset
     from scemos_jax.configs import load_config
-    from scemos_jax.dataset import open_dataset
     from scemos_jax.evaluate import reconstruction, runner
     from scemos_jax.train import task_planner
 
     root = write_long_dataset(tmp_path / "data")
     evaluator = load_config("experiments/evaluator.py:tiny", [f"--config.encoders.text_dim={gw.TEXT_DIM}"])
-    gw.write_train_workdir(evaluator, workdir / "evaluator", seed=5)
+    if not (workdir / "evaluator").exists():  # the workdir is the module's
+        gw.write_train_workdir(evaluator, workdir / "evaluator", seed=5)
+    (workdir / "manifest.json").unlink(missing_ok=True)  # built for this call's dataset
     config = load_config("experiments/scemos.py:tiny", [
         f"--config.data.root={root}", "--config.evaluate.teacher_forced=false", "--config.evaluate.shuffled_bev=false",
-        "--config.evaluate.without_refiner=false", "--config.evaluate.voxel=0.1", "--config.generate.greedy=true"])
+        "--config.evaluate.without_refiner=false", "--config.evaluate.voxel=0.1", "--config.generate.greedy=true",
+        *overrides])
     calls = []
 
     def spy_generate(*args, **kwargs):
         out = generate(*args, **kwargs)
-        calls.append((kwargs.get("goal_targets"), out))
+        calls.append((kwargs, out))
         return out
 
-    mean = np.array([0.5, 2.0, 3.0], np.float32)
     monkeypatch.setattr(gen, "generate", spy_generate)
     monkeypatch.setattr(gen, "load_models", lambda w, which="latest": models)
-    monkeypatch.setattr(task_planner, "train_goal_mean", lambda cfg: mean)
+    monkeypatch.setattr(task_planner, "train_goal_mean", lambda cfg: GOAL_MEAN)
     monkeypatch.setattr(reconstruction, "reconstruction_row", lambda *a, **k: {"mpjpe_mm": None})
     report = runner.evaluate_workdir(workdir, config, out=str(tmp_path / "report.json"), progress=False,
                                      log=lambda s: None)
-
     cases = runner.manifest_for(workdir / "manifest.json", root, 10.0, config.evaluate.max_cases,
-                                               config.evaluate.max_frames, config.evaluate.min_frames,
-                                               config.evaluate.seed)["cases"]
+                                config.evaluate.max_frames, config.evaluate.min_frames, config.evaluate.seed)["cases"]
+    return calls, report, cases, root
+
+
+def test_evaluation_builds_the_oracle_goal_row(workdir, models, tmp_path, monkeypatch):
+    from scemos_jax.dataset import open_dataset
+    from scemos_jax.evaluate import runner
+
+    calls, report, cases, root = _evaluate(workdir, models, tmp_path, monkeypatch)
+    calls = [(kw.get("goal_targets"), out) for kw, out in calls]
+    mean = GOAL_MEAN
     ds = open_dataset(root)
     ends = []
     for c in cases:  # the ground-truth root at the annotation's last capture frame
@@ -217,3 +231,17 @@ def test_evaluation_builds_the_oracle_goal_row(workdir, models, tmp_path, monkey
     assert cell["chance_m"]["value"] == pytest.approx(float(np.linalg.norm(chance - ends[0])))
     md = (tmp_path / "report.md").read_text()
     assert f"| {runner.ORACLE} |" in md and "## Goal head at the first capture" in md
+
+
+def test_evaluation_with_candidates_adds_the_one_candidate_row(workdir, models, tmp_path, monkeypatch):
+    from scemos_jax.evaluate import runner
+
+    calls, report, cases, _ = _evaluate(workdir, models, tmp_path, monkeypatch, "--config.generate.candidates=2",
+                                        "--config.evaluate.oracle_goal=false")
+    assert [kw["candidates"] for kw, _ in calls] == [2, 1]  # SceMoS, then the same cases sampled once
+    kept = calls[0][1]
+    assert all(m.candidate_scores is not None and len(m.candidate_scores) == 2 for m in kept)
+    assert all(m.candidate_scores is None for m in calls[1][1])
+    assert {runner.SCEMOS, runner.ONE_CANDIDATE} <= set(report["table1"])
+    assert f"{runner.SCEMOS} − {runner.ONE_CANDIDATE}" in report["paired"]
+    assert f"| {runner.ONE_CANDIDATE} |" in (tmp_path / "report.md").read_text()

@@ -65,6 +65,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-project", action="store_true",
                         help="keep the decoded body where it is (default: each frame's body is moved out of the "
                              "solids it is in, by at most 0.5 m; docs/generation.md)")
+    parser.add_argument("--candidates", type=int, default=1, metavar="N",
+                        help="generate the motion N times in one batch and keep the one that ends seated or lying "
+                             "on the seat or bed at its goal, else nearest the goal (default 1; needs a goal-input "
+                             "planner; docs/generation.md)")
     parser.add_argument("--no-video", action="store_true", help="skip the MP4")
     parser.add_argument("--strip", action="store_true", help="also a PNG of four frames, first to last")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -165,7 +169,8 @@ def run(args) -> int:
                         None if yaw is None else [yaw], frames=args.frames, cfg_scale=args.cfg_scale, seed=args.seed,
                         temperature=args.temperature, top_k=args.top_k, bev_every=args.bev_every,
                         goal_targets=None if goal is None else [goal], steer=args.steer,
-                        settle=not args.no_settle, project=not args.no_project, progress=True)
+                        settle=not args.no_settle, project=not args.no_project, candidates=args.candidates,
+                        progress=True)
     motion.scene_id = scene_id
     name = f"{scene_id}_seed{args.seed}"
     written = write_outputs(motion, args.out, name, out_fps=args.out_fps, scene=scene, video=not args.no_video,
@@ -173,5 +178,7 @@ def run(args) -> int:
     print(json.dumps({"scene": scene_id, "texts": motion.texts, "frames": written["frames"], "fps": args.out_fps,
                       "npz": written["npz"], "bvh": written["bvh"], "mp4": written["mp4"], "png": written["png"],
                       "bvh_fit_error_mm": written["bvh_fit_error_mm"],
+                      "candidate": motion.candidate, "candidate_scores": None if motion.candidate_scores is None
+                      else [round(float(v), 3) for v in motion.candidate_scores],
                       "timing_s": {k: round(v, 4) for k, v in motion.timing.items()}}, sort_keys=True))
     return 0

@@ -10,6 +10,8 @@ scene-agnostic baseline, when W/baselines/a1 is trained), "SceMoS, BEV shuffled"
 planned with another case's BEV) and, for a planner with a goal input, "SceMoS, oracle goal" (the
 same planner told the true end of the case's annotation instead of its goal head's estimate;
 "SceMoS, no steering": the same cases and seeds with goal steering off, generate/steering.py;
+"SceMoS, one candidate", where generate.candidates > 1: each motion sampled once, no choice among
+candidates, generate/candidates.py;
 `goal_head` reports that head's error at the first capture against chance). The sampled rows run `evaluate.seeds` times (paired seeds);
 Table 1 holds the first, the strata (navigation, at target, in place) all of them, with bootstrap
 intervals and the paired difference SceMoS − shuffled BEV. Table 2: reconstruction of each
@@ -42,6 +44,7 @@ SCEMOS, SHUFFLED, TEACHER = "SceMoS", "SceMoS, BEV shuffled", "teacher-forced GT
 ORACLE = "SceMoS, oracle goal"
 UNSTEERED = "SceMoS, no steering"
 UNPROJECTED = "SceMoS, no scene projection"
+ONE_CANDIDATE = "SceMoS, one candidate"
 
 
 class SceneCache:
@@ -133,6 +136,7 @@ def generate_cases(models, ds, cases: list, gen_cfg, progress: bool, bev_scenes=
                       bev_every=int(gen_cfg.bev_every) or None, steer=steer,
                       approach=bool(gen_cfg.get("approach", True)), settle=bool(gen_cfg.get("settle", True)),
                       project=bool(gen_cfg.get("project", True)),
+                      candidates=1 if teacher is not None else int(gen_cfg.get("candidates", 1)),
                       refine=True if other_root is not None else refined_first)
         ablations = {}
         if bev_scenes is not None:
@@ -280,6 +284,11 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
         from scemos_jax.generate.api import default_refine
 
         add_row("SceMoS without refiner" if default_refine(steer) else "SceMoS with refiner", other)
+    if int(config.generate.get("candidates", 1)) > 1 and bool(ev.get("one_candidate", True)):
+        # The same cases and seeds, each motion sampled once: what choosing among candidates adds.
+        single = config.generate.copy_and_resolve_references()
+        single.candidates = 1
+        add_row(ONE_CANDIDATE, [generate_cases(models, ds, run, single, progress) for run in runs])
     if steer > 0 and bool(ev.get("unsteered", True)):
         # The same cases and seeds with the planner alone choosing every token (steer 0).
         plain = config.generate.copy_and_resolve_references()
@@ -311,7 +320,8 @@ def evaluate(source, config, manifest_path: pathlib.Path, out: pathlib.Path, pro
                      f"{counts['target']} navigation / at-target cases")
     strata = [c["stratum"] for c in cases]
     paired = {f"{a} − {b}": case_scores.paired(per_case[a], per_case[b], strata, int(ev.seed))
-              for a, b in ((SCEMOS, SHUFFLED), (ORACLE, SCEMOS), (SCEMOS, UNSTEERED), (SCEMOS, UNPROJECTED))
+              for a, b in ((SCEMOS, SHUFFLED), (ORACLE, SCEMOS), (SCEMOS, UNSTEERED), (SCEMOS, UNPROJECTED),
+                           (SCEMOS, ONE_CANDIDATE))
               if a in per_case and b in per_case}
     goal_head = {}
     if goal_input:  # the first capture's estimate is made before any token is sampled: the same every seed

@@ -25,6 +25,7 @@ import numpy as np
 
 from scemos_jax.errors import ScemosError
 from scemos_jax.generate import projection
+from scemos_jax.generate.candidates import check_candidates, choose
 from scemos_jax.generate.goals import check_targets
 from scemos_jax.generate.loop import Forcing, RecursiveLoop, Request, Sensors, static_key
 from scemos_jax.generate.sampling import Sampling
@@ -48,7 +49,9 @@ class GeneratedMotion:
     BEV captures, goal_frames: (c,) the model frame each capture began at (both empty otherwise);
     shift / unrefined_shift: (T, 22, 3) metres the scene projection added to each joint of `joints` /
     `unrefined_joints` (generate/projection.py: the seat slide and one root offset per frame on
-    every joint, plus the leg fix at knees, ankles and toes; zeros without it): `features` are those of `joints - shift`."""
+    every joint, plus the leg fix at knees, ankles and toes; zeros without it): `features` are those of `joints - shift`.
+    candidate: which of the call's `candidates` was kept (0 with one), candidate_scores: (candidates,)
+    the scene check's score of each (generate/candidates.py; None with one)."""
 
     joints: np.ndarray
     fps: float
@@ -68,6 +71,8 @@ class GeneratedMotion:
     goal_frames: np.ndarray
     shift: np.ndarray
     unrefined_shift: np.ndarray
+    candidate: int = 0
+    candidate_scores: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,8 +191,8 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
              frames: int = 80, cfg_scale: float | None = None, seed: int = 0, temperature: float | None = None,
              top_k: int | None = None, greedy: bool = False, bev_every: int | None = None,
              stop_at_end: bool = True, refine: bool | None = None, goal_targets: Any = None, steer: float | None = None,
-             approach: bool = True, settle: bool = True, project: bool = True, progress: bool = False,
-             ablations: Ablations | None = None) -> list[GeneratedMotion]:
+             approach: bool = True, settle: bool = True, project: bool = True, candidates: int = 1,
+             progress: bool = False, ablations: Ablations | None = None) -> list[GeneratedMotion]:
     """Generate one motion per scene (B = len(scenes)) in one batched loop.
 
     texts: a string, a list of B strings, or B lists of chained instructions. starts: (B, 2) world
@@ -203,10 +208,29 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     has a goal input and the models carry the code motion table, else 0); approach: steer a goal on
     a seat or bed toward the floor beside it first (steering.approach_point); settle: end the
     instruction of a motion once it sits or lies still there (steering.settled). project: the scene
-    projection moves each frame's body out of the solids it is in (generate/projection.py). ablations: the
-    evaluation's and the benchmarks' switches (`Ablations`).
+    projection moves each frame's body out of the solids it is in (generate/projection.py). candidates:
+    generate each motion this many times in one batch and keep the one that a scene check prefers
+    (generate/candidates.py: settled on the seat or bed at its goal, else nearest the goal; needs a
+    goal-input planner). ablations: the evaluation's and the benchmarks' switches (`Ablations`).
     """
     ab = ablations or Ablations()
+    n_cand = check_candidates(candidates, bool(getattr(models.planner, "goal_input", False)), ab.teacher_tokens)
+    if n_cand > 1:
+        scenes = list(scenes)
+        b = len(scenes)
+        rep = lambda a: None if a is None else np.repeat(np.asarray(a, np.float64).reshape(b, *np.shape(a)[1:]),  # noqa: E731
+                                                         n_cand, axis=0)
+        many = generate(models, [sc for sc in scenes for _ in range(n_cand)],
+                        [t for t in _instructions(texts, b) for _ in range(n_cand)], rep(starts), rep(yaws),
+                        frames=frames, cfg_scale=cfg_scale, seed=seed, temperature=temperature, top_k=top_k,
+                        greedy=greedy, bev_every=bev_every, stop_at_end=stop_at_end, refine=refine,
+                        goal_targets=rep(goal_targets), steer=steer, approach=approach, settle=settle,
+                        project=project, progress=progress,
+                        ablations=dataclasses.replace(
+                            ab, ground_truth_poses=rep(ab.ground_truth_poses),
+                            bev_scenes=None if ab.bev_scenes is None else
+                            [sc for sc in ab.bev_scenes for _ in range(n_cand)]))
+        return choose(many, n_cand, int(models.tokenizer.frames_per_token))
     scene_source, ground_truth_poses, bev_scenes = ab.scene_source, ab.ground_truth_poses, ab.bev_scenes
     t_all = time.perf_counter()
     scenes = list(scenes)
