@@ -113,6 +113,20 @@ def test_saved_config_round_trips_through_the_workdir(tmp_path):
         config_from_workdir(tmp_path / "empty")
 
 
+def test_a_pipeline_config_saved_before_a_key_existed_reads_with_its_old_value(tmp_path):
+    import json
+
+    c = load_config(f"{EXP}/scemos.py:tiny")
+    old = json.loads(json.dumps(c.to_dict(), default=list))
+    del old["generate"]["candidates"], old["evaluate"]["one_candidate"]
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    back = config_from_workdir(tmp_path)
+    assert back.generate.candidates == 1 and back.evaluate.one_candidate is True
+    assert config_differences(c, back) == []
+    apply_overrides(back, ["generate.candidates=4"])  # the override an old release needs
+    assert back.generate.candidates == 4
+
+
 def test_command_line_overrides_take_the_config_flag_syntax():
     from scemos_jax.cli import split_overrides
 

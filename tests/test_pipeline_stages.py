@@ -80,6 +80,12 @@ def test_a_key_added_later_leaves_older_hashes_until_it_is_set(prepared):
     assert {n: h for n, h, _ in plan_stages(older, w)} == base
     turned = {n: h for n, h, _ in plan_stages(_config(root, "--config.planner.model.loss.goal_augment=mirror"), w)}
     assert [n for n in base if turned[n] != base[n]] == ["planner", "evaluate"]
+    # so did generate.candidates: at 1 the evaluation's hash is as before, at 4 only it reruns
+    with older.unlocked():
+        del older.generate["candidates"]
+    assert {n: h for n, h, _ in plan_stages(older, w)} == base
+    many = {n: h for n, h, _ in plan_stages(_config(root, "--config.generate.candidates=4"), w)}
+    assert [n for n in base if many[n] != base[n]] == ["evaluate"]
 
 
 def test_a_stage_needs_its_upstream(prepared):

@@ -270,16 +270,27 @@ def config_from_workdir(workdir: os.PathLike) -> ml_collections.ConfigDict:
     return config_from_dict(data)
 
 
+# Keys of a pipeline config's generate / evaluate blocks added after configs were saved (a shipped
+# release carries one), with the value that behaves as those configs did: filled in when read, so
+# that `--config.generate.candidates=4` applies to an old config too.
+ADDED_PIPELINE_KEYS = {("generate", "candidates"): 1, ("evaluate", "one_candidate"): True}
+
+
 def config_from_dict(data: dict) -> ml_collections.ConfigDict:
     """A ConfigDict of a config read from a file, every `task` at any depth (a pipeline config nests
-    model configs) named as today (RENAMED_TASKS: a tokenizer saved as "vqvae" reads as "tokenizer")."""
+    model configs) named as today (RENAMED_TASKS: a tokenizer saved as "vqvae" reads as "tokenizer"),
+    and the ADDED_PIPELINE_KEYS its generate / evaluate blocks lack at their old values."""
     def current(value):
         if not isinstance(value, dict):
             return value
         return {k: RENAMED_TASKS.get(v, v) if k == "task" and isinstance(v, str) else current(v)
                 for k, v in value.items()}
 
-    return ml_collections.ConfigDict(current(data))
+    out = current(data)
+    for (block, key), old in ADDED_PIPELINE_KEYS.items():
+        if isinstance(out.get(block), dict):
+            out[block].setdefault(key, old)
+    return ml_collections.ConfigDict(out)
 
 
 def config_differences(a: ml_collections.ConfigDict, b: ml_collections.ConfigDict) -> list[str]:

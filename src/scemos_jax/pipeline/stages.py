@@ -115,7 +115,8 @@ _HASHED_TASK = {new: old for old, new in configs.RENAMED_TASKS.items()}
 
 
 # keys added after runs were made -> the value that trains as those runs did (left out of the hash)
-_ADDED_KEYS = {("model", "loss", "goal_augment"): "none", ("candidates",): 1, ("one_candidate",): True}
+_ADDED_KEYS = {("model", "loss", "goal_augment"): "none",
+               **{(key,): old for (_, key), old in configs.ADDED_PIPELINE_KEYS.items()}}
 
 
 def _cfg(c: ml_collections.ConfigDict) -> dict:
