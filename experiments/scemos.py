@@ -175,4 +175,7 @@ def get_config(arg=None):
             _steps(block, 1000, log_every=50, checkpoint_every=500, batch=32)
             block.optimizer.warmup_steps = 100
         c.evaluate.max_cases = 200  # every navigation / at-target case of `synth --scenes 100` (~165) fits
+        # four samples per case, the one settled at its goal kept (docs/generation.md, "Best of N
+        # candidates"); the report keeps the single sample as the "SceMoS, one candidate" row
+        c.generate.candidates = 4
     return c
