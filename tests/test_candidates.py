@@ -3,9 +3,9 @@ and `generate(candidates=N)` keeping one of the very motions the N-fold batch gi
 
 from __future__ import annotations
 
-import dataclasses
 import pathlib
 import sys
+import types
 
 import numpy as np
 import pytest
@@ -34,21 +34,12 @@ def test_a_candidate_settled_at_its_goal_outranks_any_nearer_one_that_is_not():
     assert candidates.score(goal, np.array([0.8, 0.0]), SEATED, surface=0.45) == pytest.approx(-0.8)
 
 
-@dataclasses.dataclass
-class _Motion:  # the fields of GeneratedMotion the score reads
-    goals: np.ndarray
-    joints: np.ndarray
-    features: np.ndarray
-    heightmaps: np.ndarray
-    candidate: int = 0
-    candidate_scores: np.ndarray | None = None
-
-
-def _motion(end_x: float, token: np.ndarray, surface: float) -> _Motion:
+def _motion(end_x: float, token: np.ndarray, surface: float) -> types.SimpleNamespace:
+    """The fields of a GeneratedMotion that the score reads: two captures, two tokens."""
     joints = np.zeros((8, 22, 3))
     joints[-1, PELVIS] = (end_x, 0.6, 0.0)
-    return _Motion(goals=np.array([[9.0, 9.0], [0.0, 0.0]]), joints=joints, features=np.concatenate([token, token]),
-                   heightmaps=np.full((2, 4, 4), surface))
+    return types.SimpleNamespace(goals=np.array([[9.0, 9.0], [0.0, 0.0]]), joints=joints,
+                                 features=np.concatenate([token, token]), heightmaps=np.full((2, 4, 4), surface))
 
 
 def test_choose_keeps_the_best_of_each_group_and_the_first_of_equals():
