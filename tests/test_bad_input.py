@@ -344,7 +344,7 @@ def _stub_generation(monkeypatch, tmp_path):
 
     def fake_generate(models, scenes, texts, starts, yaws, **kw):
         calls["starts"] = starts
-        return [types.SimpleNamespace(texts=texts[0], timing={}, scene_id=None)]
+        return [types.SimpleNamespace(texts=texts[0], timing={}, scene_id=None, candidate=0, candidate_scores=None)]
 
     monkeypatch.setattr(generation, "generate", fake_generate)
     monkeypatch.setattr(outputs, "write_outputs", lambda *a, **k: dict(frames=1, npz="x.npz", bvh="x.bvh", mp4=None,
