@@ -16,6 +16,7 @@ body out of the solids it is in (`projection.py`; `project=False` leaves it).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from typing import Any, Sequence
 
@@ -112,6 +113,14 @@ def get_loop(models: Any, sampling: Sampling, batch: int, bev_every: int | None,
         loops[key] = RecursiveLoop(models, sampling, batch, bev_every=bev_every, no_cache=no_cache,
                                    no_stream=no_stream)
     return loops[key]
+
+
+def _repeat_rows(a: Any, b: int, n: int) -> np.ndarray | None:
+    """(B, ...) per-motion values -> (B * n, ...), each row n times in a row (None stays None)."""
+    if a is None:
+        return None
+    a = np.asarray(a, np.float64)
+    return np.repeat(a if a.ndim and len(a) == b else a.reshape(b, -1), n, axis=0)  # (2,) starts of one motion too
 
 
 def default_steer(models: Any) -> float:
@@ -218,8 +227,9 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     if n_cand > 1:
         scenes = list(scenes)
         b = len(scenes)
-        rep = lambda a: None if a is None else np.repeat(np.asarray(a, np.float64).reshape(b, *np.shape(a)[1:]),  # noqa: E731
-                                                         n_cand, axis=0)
+        if ab.bev_scenes is not None and len(ab.bev_scenes) != b:
+            raise ScemosError(f"bev_scenes: got {len(ab.bev_scenes)} scenes for {b} motions")
+        rep = functools.partial(_repeat_rows, b=b, n=n_cand)
         many = generate(models, [sc for sc in scenes for _ in range(n_cand)],
                         [t for t in _instructions(texts, b) for _ in range(n_cand)], rep(starts), rep(yaws),
                         frames=frames, cfg_scale=cfg_scale, seed=seed, temperature=temperature, top_k=top_k,
