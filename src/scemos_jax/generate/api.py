@@ -223,12 +223,12 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
     goal-input planner). ablations: the evaluation's and the benchmarks' switches (`Ablations`).
     """
     ab = ablations or Ablations()
+    scenes = list(scenes)
+    b = len(scenes)
+    if ab.bev_scenes is not None and len(ab.bev_scenes) != b:
+        raise ScemosError(f"bev_scenes: got {len(ab.bev_scenes)} scenes for {b} motions")
     n_cand = check_candidates(candidates, bool(getattr(models.planner, "goal_input", False)), ab.teacher_tokens)
     if n_cand > 1:
-        scenes = list(scenes)
-        b = len(scenes)
-        if ab.bev_scenes is not None and len(ab.bev_scenes) != b:
-            raise ScemosError(f"bev_scenes: got {len(ab.bev_scenes)} scenes for {b} motions")
         rep = functools.partial(_repeat_rows, b=b, n=n_cand)
         many = generate(models, [sc for sc in scenes for _ in range(n_cand)],
                         [t for t in _instructions(texts, b) for _ in range(n_cand)], rep(starts), rep(yaws),
@@ -243,8 +243,6 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
         return choose(many, n_cand, int(models.tokenizer.frames_per_token))
     scene_source, ground_truth_poses, bev_scenes = ab.scene_source, ab.ground_truth_poses, ab.bev_scenes
     t_all = time.perf_counter()
-    scenes = list(scenes)
-    b = len(scenes)
     if b == 0:
         raise ScemosError("generate: no scenes")
     if scene_source not in SCENE_SOURCES:
@@ -273,8 +271,6 @@ def generate(models: Any, scenes: Sequence[Any], texts: Any, starts: Any = None,
         bev_distinct, bev_of = distinct, scene_of
     else:
         bev_scenes = list(bev_scenes)
-        if len(bev_scenes) != b:
-            raise ScemosError(f"bev_scenes: got {len(bev_scenes)} scenes for {b} motions")
         bev_distinct, bev_of = _distinct(bev_scenes)
     t0 = time.perf_counter()
     start_xz = np.zeros((b, 2))

@@ -48,9 +48,7 @@ def motion_score(motion, frames_per_token: int) -> float:
     """`score` of a GeneratedMotion (its last goal, last pelvis position, last token and map)."""
     if len(motion.goals) == 0:
         raise ScemosError("a candidate without a goal: candidates need a goal-input planner")
-    maps = np.asarray(motion.heightmaps)
-    c = maps.shape[1] // 2
-    surface = float(steering.surface_under(maps[-1:])[0]) if c else 0.0
+    surface = float(steering.surface_under(np.asarray(motion.heightmaps)[-1:])[0])
     end = np.asarray(motion.joints, np.float64)[-1, PELVIS, [0, 2]]
     return score(motion.goals[-1], end, np.asarray(motion.features, np.float64)[-frames_per_token:], surface)
 
